@@ -1,0 +1,202 @@
+"""The upper-level EDACC controller (paper Sec. 3.2 and 4): state machine plus the law of each mode.
+
+It consumes `Measurements` (what the host's sensors report) and knows nothing of SUMO.
+One call of `EDACC.step` advances all N hosts of a group.  It returns `Decision`:
+the mode, the desired acceleration a_des (NaN where the driver has the car) and the
+spacing distances.
+
+Laws (all vectorised, all limited to [a_min, a_max] = [-4.9, 2.45] m/s^2):
+* Cruise, Speed_Limit: PI on the speed error (Eq. 13) with a reference prefilter and
+  conditional-integration anti-windup, reference v_ref = min(v_set, v_GPS);
+  capped by the gap law whenever a leader is within d_max (never closes in blindly).
+* Trail (Gap_Reduction + Adaptive_Speed): constant time headway, Rajamani's
+  a_des = ((v_l - v) + lambda (gap - d0 - h v)) / h, or the paper's PID on spacing;
+  capped by the cruise law so the host never exceeds v_ref.
+* Brake: the stronger of the gap law and the constant deceleration that matches the
+  leader's speed within the gap left, never positive.
+* Flat: hold the command for `flat_hold`, then reduce it at `flat_jerk` to a gentle
+  stop at -flat_decel; even with a close leader never harder than flat_emergency_decel.
+* OFF, Standby: no command (a_des = NaN); the car coasts.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .fsm import Predicates, StateMachine
+from .modes import SPEED_CONTROL, Mode
+from .params import ControllerParams
+
+
+@dataclass
+class Measurements:
+    """What the host's sensors report at one step: arrays of length N (SI units)."""
+
+    v: np.ndarray  # m/s, host speed (wheel speed sensor)
+    gap: np.ndarray  # m, radar: bumper-to-bumper gap to the leader, inf when none in range
+    v_leader: np.ndarray  # m/s, radar: leader speed, NaN when none
+    v_set: np.ndarray  # m/s, driver's set speed
+    v_limit: np.ndarray  # m/s, GPS: legal limit here (inf when unknown)
+    next_limit: np.ndarray  # m/s, GPS: the next different limit ahead (inf when none)
+    next_limit_dist: np.ndarray  # m, distance to it (inf when none)
+    grade: np.ndarray  # rad, road slope, positive uphill
+    flat: np.ndarray  # bool, tyre-pressure sensor
+    set: np.ndarray  # bool, SET button
+    fault: np.ndarray  # bool, Fault flag
+
+    @classmethod
+    def free_road(cls, n: int, v, v_set, **kw) -> "Measurements":
+        """Measurements with no leader, no limit, flat road, SET on; override fields by keyword."""
+        base = dict(
+            v=np.broadcast_to(np.asarray(v, float), (n,)).copy(),
+            gap=np.full(n, np.inf), v_leader=np.full(n, np.nan),
+            v_set=np.broadcast_to(np.asarray(v_set, float), (n,)).copy(),
+            v_limit=np.full(n, np.inf), next_limit=np.full(n, np.inf), next_limit_dist=np.full(n, np.inf),
+            grade=np.zeros(n), flat=np.zeros(n, bool), set=np.ones(n, bool), fault=np.zeros(n, bool),
+        )
+        base.update({k: np.broadcast_to(np.asarray(val), (n,)).copy() for k, val in kw.items()})
+        return cls(**base)
+
+
+@dataclass
+class Decision:
+    mode: np.ndarray  # int8, Mode values
+    a_des: np.ndarray  # m/s^2, NaN where not engaged
+    engaged: np.ndarray  # bool: the controller commands the car (Active states)
+    v_ref: np.ndarray  # m/s, reference speed of the speed modes
+    d_des: np.ndarray  # m
+    d_min: np.ndarray  # m
+    d_max: np.ndarray  # m
+
+
+class EDACC:
+    """Upper-level controller for N hosts sharing one ControllerParams."""
+
+    def __init__(self, params: ControllerParams, n: int):
+        self.p = params
+        self.n = n
+        self.fsm = StateMachine(n, params.dwell)
+        self.integral = np.zeros(n)  # m, integral of the speed error
+        self.v_ref_f = np.full(n, np.nan)  # m/s, prefiltered reference (NaN: re-initialise from v)
+        self.a_prev = np.full(n, np.nan)  # m/s^2, last a_des
+        self.flat_hold = np.zeros(n)  # m/s^2, command held when Flat began
+        self.gap_integral = np.zeros(n)  # m*s, for the PID trail law
+        if params.reference_filter and params.ki > 0:
+            self._tf = params.kp / params.ki  # s, prefilter time constant T_f = k_p / k_I
+        else:
+            self._tf = 0.0
+
+    # ---------------------------------------------------------------- distances (Eq. 11)
+    def distances(self, v, v_leader):
+        p = self.p
+        vl = np.where(np.isnan(v_leader), v, v_leader)
+        closing2 = np.maximum(v * v - vl * vl, 0.0)  # m^2/s^2, only when the host is faster
+        d_des = p.standstill_gap + p.time_headway * v  # m: Eq. 11's d_c less the vehicle length l
+        d_min = p.min_gap_floor + p.reaction_time * v + closing2 / (2.0 * p.max_decel)
+        d_max = np.maximum.reduce([
+            d_des + p.max_gap_margin,
+            p.standstill_gap + p.max_headway * v,
+            d_des + closing2 / (2.0 * p.comfort_decel),
+        ])
+        return d_des, d_min, d_max
+
+    def reference(self, m: Measurements) -> tuple[np.ndarray, np.ndarray]:
+        """(v_ref, zone): the speed limit with look-ahead, where Speed_Limit is on."""
+        p = self.p
+        if not p.use_speed_limit:
+            return m.v_set, np.zeros(self.n, bool)
+        v_gps = m.v_limit
+        if p.limit_lookahead:
+            with np.errstate(invalid="ignore"):
+                ahead = np.sqrt(m.next_limit ** 2 + 2.0 * p.limit_decel * np.maximum(m.next_limit_dist, 0.0))
+            v_gps = np.minimum(v_gps, np.where(np.isfinite(m.next_limit), ahead, np.inf))
+        zone = v_gps < m.v_set
+        return np.minimum(m.v_set, v_gps), zone
+
+    # ---------------------------------------------------------------- one step
+    def step(self, m: Measurements, dt: float) -> Decision:
+        p = self.p
+        v = m.v
+        has = np.isfinite(m.gap) & (m.gap <= p.radar_range) & p.use_leader
+        gap = np.where(has, m.gap, np.inf)
+        vl = np.where(has, m.v_leader, np.nan)
+        d_des, d_min, d_max = self.distances(v, vl)
+        v_ref, zone = self.reference(m)
+        hyst_v, hyst_d = p.speed_hysteresis, p.gap_hysteresis
+
+        with np.errstate(invalid="ignore"):
+            too_close = has & (gap < d_min)
+            pred = Predicates(
+                set=m.set.astype(bool),
+                fault=m.fault.astype(bool),
+                flat=m.flat.astype(bool) & p.use_flat,
+                too_close=too_close,
+                too_close_stay=has & (gap < d_min + hyst_d),
+                follow=has & (gap < d_max) & (vl < v_ref - hyst_v) & ~too_close,
+                follow_stay=has & (gap < d_max + hyst_d) & (vl < v_ref + hyst_v),
+                zone=zone,
+                stopped=v < p.standstill_speed,
+            )
+        was = self.fsm.mode.copy()
+        moved = self.fsm.step(pred, dt)
+        mode = self.fsm.mode
+
+        # --- cruise PI with prefiltered reference --------------------------------------
+        fresh = ~np.isin(was, list(SPEED_CONTROL)) | np.isnan(self.v_ref_f)
+        r_f = np.where(fresh, v, self.v_ref_f)
+        r_f = v_ref + (r_f - v_ref) * (np.exp(-dt / self._tf) if self._tf > 0 else 0.0)
+        integral = np.where(fresh, 0.0, self.integral)
+        e = r_f - v
+        a_cruise = p.kp * e + p.ki * integral
+
+        # --- gap law -----------------------------------------------------------------
+        in_range = has & (gap < d_max + hyst_d)
+        spacing = gap - d_des
+        if p.trail_law == "rajamani":
+            a_gap = ((vl - v) + p.lam * spacing) / p.time_headway
+        else:
+            a_prev0 = np.nan_to_num(self.a_prev)
+            self.gap_integral = np.where(in_range, self.gap_integral + spacing * dt, 0.0)
+            a_gap = p.pid_kp * spacing + p.pid_kd * (vl - v - p.time_headway * a_prev0) + p.pid_ki * self.gap_integral
+        a_gap = np.where(in_range, a_gap, np.inf)
+
+        # --- brake law ---------------------------------------------------------------
+        room = np.maximum(gap - 0.5 * p.min_gap_floor, 0.5)  # m, space left to match the leader's speed
+        with np.errstate(invalid="ignore"):
+            a_kin = -np.maximum(v * v - vl * vl, 0.0) / (2.0 * room)
+        a_brake = np.minimum(np.minimum(a_gap, np.nan_to_num(a_kin)), 0.0)
+
+        # --- flat law ----------------------------------------------------------------
+        entered_flat = moved & (mode == Mode.FLAT)
+        self.flat_hold = np.where(entered_flat, np.minimum(np.nan_to_num(self.a_prev), 0.0), self.flat_hold)
+        t_flat = np.where(entered_flat, 0.0, self.fsm.time_in_mode)
+        ramp = np.maximum(self.flat_hold - p.flat_jerk * np.maximum(t_flat - p.flat_hold, 0.0), -p.flat_decel)
+        floor = np.where(too_close, -p.flat_emergency_decel, -p.flat_decel)
+        a_flat = np.maximum(np.minimum(ramp, a_gap), floor)
+
+        a_speed = np.minimum(a_cruise, a_gap)
+        a = np.select(
+            [mode == Mode.CRUISE, mode == Mode.SPEED_LIMIT, mode == Mode.TRAIL, mode == Mode.BRAKE, mode == Mode.FLAT],
+            [a_speed, a_speed, np.minimum(a_gap, a_cruise), a_brake, a_flat],
+            default=np.nan,
+        )
+        engaged = ~np.isnan(a)
+        a = np.clip(a, p.a_min, p.a_max)
+        if p.jerk_limit is not None:
+            lim = p.jerk_limit * dt
+            prev = self.a_prev
+            limited = engaged & ~np.isnan(prev) & (mode != Mode.BRAKE)
+            a = np.where(limited, np.clip(a, prev - lim, prev + lim), a)
+
+        # --- anti-windup: integrate only while the PI is the law that acts ----------------
+        speed_mode = np.isin(mode, list(SPEED_CONTROL))
+        pi_acts = speed_mode & (a_cruise <= a_gap)
+        sat_hi = a_cruise >= p.a_max
+        sat_lo = a_cruise <= p.a_min
+        integrate = pi_acts & ~(sat_hi & (e > 0)) & ~(sat_lo & (e < 0))
+        self.integral = np.where(integrate, integral + e * dt, np.where(pi_acts, integral, 0.0))
+        self.v_ref_f = np.where(pi_acts, r_f, np.nan)  # re-initialise from v when the PI takes over again
+        self.a_prev = a
+        return Decision(mode=mode.copy(), a_des=a, engaged=engaged, v_ref=v_ref, d_des=d_des, d_min=d_min, d_max=d_max)

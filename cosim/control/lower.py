@@ -1,0 +1,72 @@
+"""Lower-level controllers (paper Sec. 3.3): desired acceleration -> actuator commands.
+
+`DrivelineLLC` inverts the nominal vehicle model:
+* throttle (Eq. 17): the engine torque that gives a_des at the present speed and gear,
+      T_e = (J_e / (R r)) a_des + C_ad R^3 r^3 w_e^2 + R (r R_x + r m g sin(theta)),
+  written per unit force, T_e = (m_eff a_des + F_road) R r / eta, then the throttle
+  from the inverse engine map;
+* brake (Eq. 18, sign corrected: the road load *helps* braking, so it is subtracted),
+      T_br = r (F_engine(T_e,act) - F_road - m_eff a_des),
+  with T_e,act the engine's actual (motoring) torque at zero throttle.
+* The throttle/brake boundary is the coast-down acceleration at the present speed and
+  gear (throttle 0, no brake), with a hysteresis band so the pedals never chatter;
+  a brake-throttle interlock keeps the throttle at 0 until the brake is released,
+  so throttle and brake are never applied together.
+The LLC uses the nominal vehicle (it does not know what a flat tyre changes); the
+upper-level PI absorbs the mismatch.
+
+`LagLLC` is the pass-through for the lag plant (Eq. 12): u = a_des, or the coast-down
+acceleration when the controller is not engaged.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..vehicle.driveline import DrivelinePlant, LagPlant, effective_mass, kinematics, resistance, tractive_force
+from ..vehicle.params import VehicleParams
+
+
+class DrivelineLLC:
+    def __init__(self, vehicle: VehicleParams, n: int, band: float = 0.05):
+        self.p = vehicle
+        self.band = float(band)  # m/s^2, hysteresis half-width around the coast-down boundary
+        self.braking = np.zeros(n, dtype=bool)
+
+    def command(self, a_des, engaged, plant: DrivelinePlant, grade):
+        """(throttle 0..1, brake torque command N*m) for each host."""
+        p = self.p
+        v = plant.v
+        nominal = np.zeros(v.shape, dtype=bool)
+        R, r, _, w_e, coupled = kinematics(v, plant.gear, p, nominal)
+        m_eff = effective_mass(R, r, coupled, p)
+        f_road = resistance(v, grade, p, nominal)
+        t_motoring = p.engine.motoring(w_e)
+        f_motoring = tractive_force(t_motoring, R, r, coupled, p)
+        a_coast = (f_motoring - f_road) / m_eff
+        a_coast = np.where(v <= 0.0, np.maximum(a_coast, 0.0), a_coast)
+
+        want = np.where(engaged, a_des, 0.0)
+        braking = np.where(want < a_coast - self.band, True, np.where(want > a_coast + self.band, False, self.braking))
+        braking &= engaged
+        self.braking = braking
+
+        # throttle, Eq. 17
+        f_need = m_eff * want + f_road
+        eta = p.driveline_efficiency
+        t_need = np.where(f_need >= 0.0, f_need / eta, f_need * eta) * R * r
+        throttle = p.engine.throttle_for(t_need, w_e)
+        throttle = np.where(engaged & ~braking & (plant.brake <= 0.0), throttle, 0.0)
+
+        # brake, Eq. 18 (corrected)
+        t_brake = r * (f_motoring - f_road - m_eff * want)
+        brake = np.where(braking, np.maximum(t_brake, 0.0), 0.0)
+        return throttle, brake
+
+
+class LagLLC:
+    def __init__(self, vehicle: VehicleParams, n: int):
+        self.p = vehicle
+
+    def command(self, a_des, engaged, plant: LagPlant, grade):
+        return np.where(engaged, a_des, plant.coast_input(grade))

@@ -1,0 +1,117 @@
+"""Controller parameters, frozen, with units and sources.
+
+`ControllerParams()` is cosim's default EDACC.  `ControllerParams.paper()` keeps the
+paper's printed PI gains, which do not work (see `docs/model.md` and
+tests/test_cruise.py): with the tau = 0.5 s lag in the loop the cruise loop
+tau s^3 + s^2 + k_p s + k_I fails Routh-Hurwitz (k_p < tau k_I).
+
+Default PI gains: pole placement on the paper's own design model (Eq. 12, tau = 0.5 s).
+With u = k_p e + k_I int(e) and a = u / (tau s + 1), the closed loop is
+    tau s^3 + s^2 + k_p s + k_I = 0.
+Placing all three poles at s = -p needs 3 p = 1 / tau, so p = 2/3 1/s, and then
+k_p = 3 tau p^2 = 2/3 1/s and k_I = tau p^3 = 4/27 1/s^2.  The PI's zero at
+-k_I/k_p would make the response overshoot; a reference prefilter 1/(T_f s + 1) with
+T_f = k_p/k_I cancels it (`reference_filter`), so that the closed loop from v_ref to v
+is k_I / (tau s^3 + s^2 + k_p s + k_I): three poles at -2/3 1/s, no zero, no overshoot.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+TAU_DESIGN = 0.5  # s, paper Sec. 3.2: the first-order lag of Eq. 12
+_P = 1.0 / (3.0 * TAU_DESIGN)  # 1/s, triple pole of the cruise loop
+
+
+@dataclass(frozen=True)
+class ControllerParams:
+    # --- which functions the controller has (variants of the paper's comparisons) ---
+    use_leader: bool = True  # False: conventional cruise control (cc), ignores the radar
+    use_speed_limit: bool = True  # False: plain ACC, no Speed_Limit mode
+    use_flat: bool = True  # False: plain ACC, no Flat mode
+
+    # --- spacing policy (paper Eq. 11 and Sec. 3.1) ---
+    time_headway: float = 1.5  # s, h (t_h in Eq. 11); ACC norm ISO 15622 allows >= 0.8 s
+    standstill_gap: float = 5.0  # m, d0, bumper-to-bumper gap at standstill
+    max_decel: float = 4.9  # m/s^2, maximum braking of both cars for d_min (paper Sec. 3.1)
+    reaction_time: float = 0.3  # s, radar + actuator delay in d_min (brake lag 0.1 s + sampling)
+    min_gap_floor: float = 2.0  # m, d_min at standstill
+    max_headway: float = 3.0  # s, d_max >= d0 + max_headway * v
+    max_gap_margin: float = 10.0  # m, d_max >= d_des + this
+    comfort_decel: float = 1.5  # m/s^2, d_max leaves room to match a slower leader at this decel
+    radar_range: float = 150.0  # m, leaders farther away are not seen (long-range ACC radar)
+
+    # --- cruise PI (paper Eq. 13) ---
+    kp: float = 3.0 * TAU_DESIGN * _P * _P  # 1/s, k_p (pole placement, see module doc) = 0.667
+    ki: float = TAU_DESIGN * _P ** 3  # 1/s^2, k_I = 0.148
+    reference_filter: bool = True  # prefilter v_ref by 1/(T_f s + 1), T_f = k_p / k_I (cancels the PI zero)
+
+    # --- trail (Rajamani, Vehicle Dynamics and Control, Sec. 6.x, constant time gap) ---
+    trail_law: str = "rajamani"  # "rajamani" or "pid" (the paper's PID-on-spacing option)
+    lam: float = 0.4  # 1/s, lambda of a_des = -(1/h)(eps_dot + lambda delta)
+    pid_kp: float = 0.23  # 1/s^2, on the spacing error gap - d_des (SUMO's ACC gapControlGainSpace, 0.23)
+    pid_kd: float = 0.8  # 1/s, on its derivative v_l - v - h a (SUMO's ACC gapClosingControlGainSpeed, 0.8)
+    pid_ki: float = 0.0  # 1/s^3, on its integral
+
+    # --- limits (paper Sec. 3.1) ---
+    a_min: float = -4.9  # m/s^2
+    a_max: float = 2.45  # m/s^2
+    jerk_limit: float | None = None  # m/s^3, optional rate limit on a_des (not in Brake)
+
+    # --- speed-limit look-ahead (GPS pre-entered data, paper Sec. 4) ---
+    limit_lookahead: bool = True  # slow down before a lower limit so as to reach it at the sign
+    limit_decel: float = 1.0  # m/s^2, deceleration planned for a coming lower limit
+
+    # --- state machine ---
+    dwell: float = 0.5  # s, minimum time in a mode before a non-urgent transition
+    gap_hysteresis: float = 2.0  # m
+    speed_hysteresis: float = 0.5  # m/s
+    standstill_speed: float = 0.05  # m/s, "stopped"
+
+    # --- Flat (paper Sec. 4 and its ref. [16]) ---
+    flat_hold: float = 2.0  # s, hold the acceleration command ("maintain the throttle momentarily")
+    flat_jerk: float = 0.3  # m/s^3, then reduce it gradually
+    flat_decel: float = 1.5  # m/s^2, to a gentle stop (no hard braking, |a| < 2 m/s^2)
+    flat_emergency_decel: float = 3.0  # m/s^2, at most, even with a leader closer than d_min
+
+    def __post_init__(self) -> None:
+        checks = {
+            "time_headway": self.time_headway > 0,
+            "standstill_gap": self.standstill_gap >= 0,
+            "max_decel": self.max_decel > 0,
+            "kp": self.kp >= 0,
+            "ki": self.ki >= 0,
+            "lam": self.lam > 0,
+            "a_min": self.a_min < 0,
+            "a_max": self.a_max > 0,
+            "dwell": self.dwell >= 0,
+            "flat_decel": 0 < self.flat_decel <= self.flat_emergency_decel,
+            "min_gap_floor": 0 <= self.min_gap_floor < max(self.standstill_gap, 1e-9) or self.standstill_gap == 0,
+            "radar_range": self.radar_range > 0,
+        }
+        for name, ok in checks.items():
+            if not ok:
+                raise ValueError(f"controller parameter {name} = {getattr(self, name)!r} is out of range")
+        if self.trail_law not in ("rajamani", "pid"):
+            raise ValueError(f"trail_law must be 'rajamani' or 'pid', not {self.trail_law!r}")
+        if self.jerk_limit is not None and self.jerk_limit <= 0:
+            raise ValueError("jerk_limit must be positive")
+
+    @classmethod
+    def paper(cls, **kw) -> "ControllerParams":
+        """The paper's printed PI gains (Eq. 13): k_p = 0.473, k_I = 6.782, on the raw set-point."""
+        return cls(kp=0.473, ki=6.782, reference_filter=False, **kw)
+
+    @classmethod
+    def for_controller(cls, name: str, **kw) -> "ControllerParams":
+        """edacc: everything; acc: no Speed_Limit, no Flat; cc: conventional cruise, ignores the leader."""
+        if name == "edacc":
+            return cls(**kw)
+        if name == "acc":
+            return cls(use_speed_limit=False, use_flat=False, **kw)
+        if name == "cc":
+            return cls(use_leader=False, use_speed_limit=False, use_flat=False, **kw)
+        raise ValueError(f"unknown controller {name!r}; cosim's own are edacc, acc, cc")
+
+    def with_(self, **kw) -> "ControllerParams":
+        return replace(self, **kw)
