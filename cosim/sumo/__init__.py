@@ -1,0 +1,1 @@
+"""The SUMO side of cosim: road networks (:mod:`cosim.sumo.networks`) and the libsumo bridge."""
