@@ -1,0 +1,530 @@
+"""Tests of cosim.results: LogWriter / read_log, summary metrics, plots."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from cosim import layout
+from cosim.results import plots, summary, writer
+from cosim.results.writer import LogWriter, read_log, write_json_atomic, write_text_atomic
+
+DT = 0.1
+EXPECTED_DTYPES = {layout.STR: "str", layout.INT: "int32", layout.FLOAT: "float64", layout.BOOL: "bool"}
+
+
+# --------------------------------------------------------------------------- #
+# synthetic logs
+# --------------------------------------------------------------------------- #
+
+
+def empty_columns(n: int) -> dict[str, np.ndarray]:
+    """n rows, every column at its missing value."""
+    out: dict[str, np.ndarray] = {}
+    for c in layout.COLUMNS:
+        if c.kind == layout.STR:
+            out[c.name] = np.full(n, "", dtype=object)
+        elif c.kind == layout.INT:
+            out[c.name] = np.full(n, -1, dtype=np.int32)
+        elif c.kind == layout.FLOAT:
+            out[c.name] = np.full(n, np.nan)
+        else:
+            out[c.name] = np.zeros(n, dtype=bool)
+    return out
+
+
+def vehicle_block(variant: str, vid: str, role: str, t: np.ndarray, v: np.ndarray, *, pos: int = -1,
+                  gap=None, leader: str = "", v_leader=None, state=None) -> dict[str, np.ndarray]:
+    n = len(t)
+    c = empty_columns(n)
+    c["variant"][:] = variant
+    c["t"] = t.astype(float)
+    c["vehicle"][:] = vid
+    c["role"][:] = role
+    c["string_pos"][:] = pos
+    c["edge"][:] = "E0"
+    c["lane"][:] = 0
+    c["v"] = v.astype(float)
+    a = np.append(np.diff(v) / DT, np.nan)  # mean accel over [t, t+dt]
+    c["a"] = a
+    c["jerk"] = np.concatenate(([np.nan], np.diff(a) / DT))
+    c["x"] = np.concatenate(([0.0], np.cumsum(v[:-1] * DT)))
+    c["v_limit"][:] = 100 / 3.6
+    if gap is not None:
+        c["gap"] = np.asarray(gap, float)
+        c["leader"][:] = leader
+        c["v_leader"] = np.asarray(v_leader, float)
+    if role == "host":
+        c["controller"][:] = "edacc"
+        c["state"][:] = state if state is not None else "Cruise"
+        c["a_des"] = a
+        c["throttle"][:] = 0.2
+        c["brake_torque"][:] = 0.0
+        c["engine_speed"][:] = 200.0
+        c["gear"][:] = 4
+        c["v_set"][:] = 90 / 3.6
+        c["d_des"] = 2.0 + 1.5 * c["v"]
+        c["d_min"] = 1.0 + 0.5 * c["v"]
+        c["d_max"] = 3.0 + 2.5 * c["v"]
+        c["override"] = np.arange(n) % 17 == 0
+    return c
+
+
+def concat(blocks: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    return {k: np.concatenate([b[k] for b in blocks]) for k in layout.COLUMN_NAMES}
+
+
+def synthetic_log(variants=("base", "cut_in"), n: int = 300) -> dict[str, np.ndarray]:
+    """A lead braking from 25 to 15 m/s and back, two hosts following it."""
+    blocks = []
+    t = np.arange(n) * DT
+    for k, variant in enumerate(variants):
+        v_lead = 25.0 - 10.0 * np.clip((t - 8) / 6, 0, 1) + 10.0 * np.clip((t - 20) / 6, 0, 1)
+        x_lead = 60.0 + np.concatenate(([0.0], np.cumsum(v_lead[:-1] * DT)))
+        blocks.append(vehicle_block(variant, "lead", "lead", t, v_lead))
+        x_prev, v_prev, prev = x_lead, v_lead, "lead"
+        for pos in range(2):
+            v = np.convolve(np.pad(v_prev, (15, 0), mode="edge"), np.ones(16) / 16, mode="valid")
+            x = x_prev[0] - 30.0 + np.concatenate(([0.0], np.cumsum(v[:-1] * DT)))
+            gap = x_prev - x - 4.5
+            state = np.where(v_prev < v - 0.3, "Brake", np.where(t < 2, "Cruise", "Trail")).astype(object)
+            if k == 1 and pos == 0:
+                state[(t > 12) & (t < 14)] = "Speed_Limit"
+            blocks.append(vehicle_block(variant, f"host_{pos}", "host", t, v, pos=pos, gap=gap, leader=prev,
+                                        v_leader=v_prev, state=state))
+            x_prev, v_prev, prev = x, v, f"host_{pos}"
+        if k == 1:
+            m = (t > 10) & (t < 15)
+            cut = vehicle_block(variant, "cutter", "cut_in", t[m], v_lead[m] - 2)
+            blocks.append(cut)
+            host0 = blocks[-3]
+            host0["leader"][m] = "cutter"
+            host0["v_leader"][m] = v_lead[m] - 2
+            host0["gap"][m] = 12.0
+    return concat(blocks)
+
+
+def batches(cols: dict[str, np.ndarray], size: int):
+    n = len(cols["t"])
+    for i in range(0, n, size):
+        yield {k: v[i:i + size] for k, v in cols.items()}
+
+
+def assert_frame_matches(df: pd.DataFrame, cols: dict[str, np.ndarray]) -> None:
+    assert list(df.columns) == list(layout.COLUMN_NAMES)
+    for c in layout.COLUMNS:
+        assert str(df[c.name].dtype) == EXPECTED_DTYPES[c.kind], c.name
+        got = df[c.name].to_numpy()
+        want = cols[c.name]
+        if c.kind == layout.FLOAT:
+            np.testing.assert_array_equal(got, want.astype(float), err_msg=c.name)  # NaN == NaN here
+        else:
+            assert list(got) == list(want), c.name
+
+
+# --------------------------------------------------------------------------- #
+# LogWriter / read_log
+# --------------------------------------------------------------------------- #
+
+
+@pytest.mark.parametrize("formats", [("parquet",), ("csv",), ("parquet", "csv")])
+def test_round_trip(tmp_path, formats):
+    cols = synthetic_log()
+    # awkward strings and floats survive the CSV too
+    cols["vehicle"][3] = 'veh,"quoted",1'
+    cols["edge"][4] = "nan"
+    cols["edge"][5] = "NA"
+    cols["x"][6] = -0.0
+    cols["x"][7] = 1 / 3
+    cols["x"][8] = np.inf
+    cols["x"][9] = 1e-300
+    with LogWriter(tmp_path, formats=formats, rows_per_group=250) as w:
+        for b in batches(cols, 97):
+            w.append(b)
+    assert w.paths == [tmp_path / writer.final_name(f) for f in formats]
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(writer.final_name(f) for f in formats)
+    for p in w.paths:
+        df = read_log(p)
+        assert_frame_matches(df, cols)
+    df = read_log(tmp_path)  # parquet preferred when both exist
+    assert_frame_matches(df, cols)
+    assert df.attrs["complete"] is (True if "parquet" in formats else None)
+
+
+def test_parquet_row_groups(tmp_path):
+    import pyarrow.parquet as pq
+
+    cols = synthetic_log(n=100)  # 2 variants * 3 vehicles + cutter = 649 rows
+    n = len(cols["t"])
+    with LogWriter(tmp_path, rows_per_group=200) as w:
+        for b in batches(cols, 50):
+            w.append(b)
+    md = pq.ParquetFile(tmp_path / "log.parquet").metadata
+    assert md.num_rows == n
+    sizes = [md.row_group(i).num_rows for i in range(md.num_row_groups)]
+    assert sizes[:-1] == [200] * (len(sizes) - 1) and sum(sizes) == n
+    assert md.metadata[b"cosim.complete"] == b"true"
+
+
+def test_empty_log_has_schema(tmp_path):
+    with LogWriter(tmp_path, formats=("parquet", "csv")) as w:
+        pass
+    for p in w.paths:
+        df = read_log(p)
+        assert len(df) == 0
+        assert list(df.columns) == list(layout.COLUMN_NAMES)
+        assert {c: str(df[c].dtype) for c in df} == {c.name: EXPECTED_DTYPES[c.kind] for c in layout.COLUMNS}
+
+
+def test_missing_values_filled(tmp_path):
+    cols = synthetic_log(variants=("v",), n=10)
+    n = len(cols["t"])
+    # None for the host-only fields, as a caller might pass for non-hosts
+    cols["controller"] = [None] * n
+    cols["gear"] = [None] * (n - 1) + [3]
+    cols["a_des"] = [None] * n
+    cols["override"] = [None] * n
+    cols["string_pos"] = np.full(n, np.nan)
+    with LogWriter(tmp_path, formats=("parquet", "csv")) as w:
+        w.append(cols)
+    for p in w.paths:
+        df = read_log(p)
+        assert (df["controller"] == "").all()
+        assert list(df["gear"]) == [-1] * (n - 1) + [3]
+        assert df["a_des"].isna().all()
+        assert not df["override"].any()
+        assert (df["string_pos"] == -1).all()
+
+
+def test_append_validation(tmp_path):
+    good = synthetic_log(variants=("v",), n=5)
+    with LogWriter(tmp_path) as w:
+        with pytest.raises(ValueError, match="'bogus'"):
+            w.append({**good, "bogus": good["t"]})
+        bad = dict(good)
+        del bad["gap"]
+        with pytest.raises(ValueError, match="'gap'"):
+            w.append(bad)
+        with pytest.raises(ValueError, match="'v'"):
+            w.append({**good, "v": good["v"][:-1]})
+        with pytest.raises(ValueError, match="'lane'"):
+            w.append({**good, "lane": good["v"] + 0.5})
+        with pytest.raises(ValueError, match="'vehicle'"):
+            w.append({**good, "vehicle": np.arange(len(good["t"]))})
+        with pytest.raises(ValueError, match="'gear'"):
+            w.append({**good, "gear": np.full(len(good["t"]), 2**40)})
+        assert w.rows == 0  # nothing of a rejected batch is kept
+        w.append(good)
+    assert len(read_log(tmp_path)) == len(good["t"])
+    with pytest.raises(RuntimeError):
+        w.append(good)
+    assert w.close(complete=True) == w.paths  # idempotent
+
+
+def test_invalid_arguments(tmp_path):
+    with pytest.raises(ValueError, match="xlsx"):
+        LogWriter(tmp_path, formats=("xlsx",))
+    with pytest.raises(ValueError):
+        LogWriter(tmp_path, formats=())
+    with pytest.raises(ValueError):
+        LogWriter(tmp_path, rows_per_group=0)
+    with pytest.raises(FileNotFoundError):
+        read_log(tmp_path / "nothing")
+    with pytest.raises(FileNotFoundError):
+        read_log(tmp_path)
+
+
+def test_flat_memory(tmp_path):
+    """2 million rows in batches: the buffer never exceeds rows_per_group + one batch."""
+    rows_per_group, batch = 100_000, 20_000
+    total = 2_000_000
+    b = synthetic_log(variants=("v",), n=batch // 3 + 1)
+    b = {k: v[:batch] for k, v in b.items()}
+    assert len(b["t"]) == batch
+
+    w = LogWriter(tmp_path, rows_per_group=rows_per_group)
+    at_flush: list[int] = []
+    flush = w.flush
+
+    def spy():
+        at_flush.append(w.buffered_rows)
+        flush()
+
+    w.flush = spy  # instance attribute shadows the method
+    peak = 0
+    t0 = time.perf_counter()
+    with w:
+        for _ in range(total // batch):
+            w.append(b)
+            peak = max(peak, w.buffered_rows)
+            assert w.rows_written + w.buffered_rows == w.rows
+    elapsed = time.perf_counter() - t0
+    assert max(at_flush) <= rows_per_group + batch
+    assert peak < rows_per_group
+    assert w.rows_written == total
+    assert w.row_groups == total // rows_per_group
+    import pyarrow.parquet as pq
+
+    assert pq.ParquetFile(tmp_path / "log.parquet").metadata.num_rows == total
+    assert elapsed < 5.0, f"writing 2M rows took {elapsed:.1f} s"
+
+
+@settings(max_examples=25, deadline=None, database=None)
+@given(sizes=st.lists(st.integers(0, 40), min_size=0, max_size=12), rows_per_group=st.integers(1, 60))
+def test_batching_property(sizes, rows_per_group):
+    n = sum(sizes)
+    cols = synthetic_log(variants=("v",), n=max(n, 1))
+    cols = {k: v[:n] for k, v in cols.items()}
+    cols["t"] = np.arange(n, dtype=float)  # row identity
+    with tempfile.TemporaryDirectory() as d:
+        with LogWriter(Path(d), formats=("parquet", "csv"), rows_per_group=rows_per_group) as w:
+            i = 0
+            for s in sizes:
+                w.append({k: v[i:i + s] for k, v in cols.items()})
+                i += s
+                assert w.buffered_rows < rows_per_group
+        for p in w.paths:
+            df = read_log(p)
+            np.testing.assert_array_equal(df["t"].to_numpy(), cols["t"])
+
+
+def test_interrupted_write_leaves_readable_log(tmp_path):
+    cols = synthetic_log(variants=("v",), n=200)
+    appended = 0
+    with pytest.raises(KeyboardInterrupt):
+        with LogWriter(tmp_path, formats=("parquet", "csv"), rows_per_group=100) as w:
+            for i, b in enumerate(batches(cols, 64)):
+                if i == 5:
+                    raise KeyboardInterrupt
+                w.append(b)
+                appended += len(b["t"])
+    assert w.closed
+    assert not any(p.name.endswith(".tmp") for p in tmp_path.iterdir())
+    df = read_log(tmp_path)
+    assert len(df) == appended == 5 * 64  # buffered rows are flushed too
+    assert df.attrs["complete"] is False
+    assert_frame_matches(df, {k: v[:appended] for k, v in cols.items()})
+    assert len(read_log(tmp_path / "log.csv")) == appended
+
+
+def test_previous_log_visible_until_close(tmp_path):
+    cols = synthetic_log(variants=("v",), n=20)
+    with LogWriter(tmp_path) as w:
+        w.append(cols)
+    n_old = len(read_log(tmp_path))
+    with LogWriter(tmp_path, rows_per_group=10) as w:
+        w.append(cols)
+        w.append(cols)
+        assert (tmp_path / ".log.parquet.tmp").exists()
+        assert len(read_log(tmp_path)) == n_old  # readers see the old, complete file
+    assert len(read_log(tmp_path)) == 2 * n_old
+
+
+def test_json_and_text_atomic(tmp_path):
+    p = tmp_path / "sub" / "summary.json"
+    obj = {"a": np.float64(1.5), "b": np.int64(3), "c": [np.inf, -np.inf, np.nan, 2.0], "d": np.arange(3),
+           "e": (True, None, "x"), "f": {1: np.bool_(True)}, "g": Path("x/y")}
+    write_json_atomic(p, obj)
+    assert json.loads(p.read_text()) == {"a": 1.5, "b": 3, "c": [None, None, None, 2.0], "d": [0, 1, 2],
+                                         "e": [True, None, "x"], "f": {"1": True}, "g": "x/y"}
+    write_json_atomic(p, {"new": 1})
+    assert json.loads(p.read_text()) == {"new": 1}
+    assert os.listdir(p.parent) == ["summary.json"]  # no tmp files left behind
+
+    class Unserialisable:
+        pass
+
+    with pytest.raises(TypeError):
+        write_json_atomic(p, {"x": Unserialisable()})
+    assert json.loads(p.read_text()) == {"new": 1}  # old content intact
+    assert os.listdir(p.parent) == ["summary.json"]
+
+    q = tmp_path / "notes.md"
+    write_text_atomic(q, "héllo\n")
+    assert q.read_text(encoding="utf-8") == "héllo\n"
+
+
+# --------------------------------------------------------------------------- #
+# summary
+# --------------------------------------------------------------------------- #
+
+
+def frame(cols: dict[str, np.ndarray]) -> pd.DataFrame:
+    return pd.DataFrame({k: cols[k] for k in layout.COLUMN_NAMES})
+
+
+def test_host_metrics_known_values():
+    n = 50
+    t = np.arange(n) * DT
+    v = 20.0 - 2.0 * t  # constant deceleration of 2 m/s^2
+    v_lead = np.full(n, 15.0)
+    gap = 40.0 - np.concatenate(([0.0], np.cumsum((v - v_lead)[:-1] * DT)))
+    host = vehicle_block("v", "ego", "host", t, v, pos=0, gap=gap, leader="lead", v_leader=v_lead,
+                         state=np.where(t < 1.0, "Cruise", "Brake").astype(object))
+    host["a"] = np.full(n, -2.0)
+    host["jerk"] = np.zeros(n)
+    host["jerk"][10] = -7.5
+    host["gap"][-3:] = np.nan  # leader lost: these rows do not count
+    host["leader"][-3:] = ""
+    host["v_leader"][-3:] = np.nan
+    lead = vehicle_block("v", "lead", "lead", t, v_lead)
+    lead["gap"][:] = 1.0  # rows of other roles are ignored
+    df = frame(concat([lead, host]))
+
+    m = summary.host_metrics(df, DT)
+    assert list(m) == ["ego"]
+    h = m["ego"]
+    assert h["string_pos"] == 0 and h["controller"] == "edacc"
+    assert h["rms_accel"] == pytest.approx(2.0)
+    assert h["max_accel"] == pytest.approx(-2.0) and h["min_accel"] == pytest.approx(-2.0)
+    assert h["max_abs_jerk"] == pytest.approx(7.5)
+    valid = np.arange(n) < n - 3
+    assert h["min_gap"] == pytest.approx(gap[valid].min())
+    closing = v - v_lead
+    approaching = valid & (closing > 0)
+    assert h["min_ttc"] == pytest.approx((gap[approaching] / closing[approaching]).min())
+    assert h["time_in_state"] == {"Cruise": pytest.approx(1.0), "Brake": pytest.approx(4.0)}
+    for value in (h["min_gap"], h["min_ttc"], h["rms_accel"]):
+        assert type(value) is float
+    json.dumps(m, allow_nan=False)
+
+
+def test_host_metrics_simple_ttc_and_nulls():
+    t = np.arange(4) * 1.0
+    host = vehicle_block("v", "h", "host", t, np.array([10.0, 12.0, 11.0, 9.0]), pos=0,
+                         gap=[30.0, 20.0, 8.0, 5.0], leader="L", v_leader=[10.0, 8.0, 9.0, 10.0])
+    # ttc: row1 20/4 = 5, row2 8/2 = 4, rows 0 and 3 not closing
+    m = summary.host_metrics(frame(host), dt=1.0)["h"]
+    assert m["min_ttc"] == pytest.approx(4.0)
+    assert m["min_gap"] == pytest.approx(5.0)
+
+    # never closing in -> infinite ttc -> None; no leader at all -> min_gap None
+    free = vehicle_block("v", "h", "host", t, np.array([10.0, 10.0, 10.0, 10.0]), pos=0)
+    m = summary.host_metrics(frame(free), dt=1.0)["h"]
+    assert m["min_ttc"] is None and m["min_gap"] is None
+    assert m["time_in_state"] == {"Cruise": 4.0}
+
+
+def test_host_metrics_ordering_and_checks():
+    cols = synthetic_log(variants=("a", "b"))
+    df = frame(cols)
+    with pytest.raises(ValueError, match="one variant"):
+        summary.host_metrics(df, DT)
+    one = df[df["variant"] == "b"]
+    m = summary.host_metrics(one, DT)
+    assert list(m) == ["host_0", "host_1"]
+    assert set(m["host_0"]["time_in_state"]) <= set(summary.STATES)
+    assert sum(m["host_0"]["time_in_state"].values()) == pytest.approx(300 * DT)
+    assert list(m["host_0"]["time_in_state"]) == [s for s in summary.STATES if s in m["host_0"]["time_in_state"]]
+    with pytest.raises(ValueError):
+        summary.host_metrics(one, 0.0)
+    assert summary.host_metrics(one[one["role"] != "host"], DT) == {}
+
+
+def test_variant_summary_json_safe(tmp_path):
+    df = frame(synthetic_log(variants=("base",)))
+    collisions = [{"time": np.float64(12.3), "collider": "host_1", "victim": "host_0", "speed": np.nan}]
+    s = summary.variant_summary(df, DT, collisions, teleports=np.int64(1), overrides=2)
+    assert s["collisions"] == {"count": 1, "list": [{"time": 12.3, "collider": "host_1", "victim": "host_0",
+                                                     "speed": None}]}
+    assert s["teleports"] == 1 and type(s["teleports"]) is int
+    assert s["overrides"] == 2
+    assert list(s["hosts"]) == ["host_0", "host_1"]
+    text = json.dumps(s, allow_nan=False)  # strict JSON without any conversion
+    assert json.loads(text) == s
+
+    def check_types(x):
+        if isinstance(x, dict):
+            for k, v in x.items():
+                assert type(k) is str
+                check_types(v)
+        elif isinstance(x, list):
+            for v in x:
+                check_types(v)
+        else:
+            assert x is None or type(x) in (bool, int, float, str), (x, type(x))
+            if type(x) is float:
+                assert math.isfinite(x)
+
+    check_types(s)
+
+
+def test_summary_from_read_log(tmp_path):
+    """Metrics agree between a log read from parquet and one read from csv."""
+    cols = synthetic_log()
+    with LogWriter(tmp_path, formats=("parquet", "csv")) as w:
+        w.append(cols)
+    a = read_log(tmp_path / "log.parquet")
+    b = read_log(tmp_path / "log.csv")
+    for variant in ("base", "cut_in"):
+        ma = summary.host_metrics(a[a["variant"] == variant], DT)
+        mb = summary.host_metrics(b[b["variant"] == variant], DT)
+        assert ma == mb
+
+
+# --------------------------------------------------------------------------- #
+# plots
+# --------------------------------------------------------------------------- #
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def test_plots_produce_png(tmp_path):
+    import sys
+
+    pyplot_before = "matplotlib.pyplot" in sys.modules
+    df = frame(synthetic_log())
+    paths = plots.plot_all(tmp_path, df, "EDACC: lead brakes 25 -> 15 m/s")
+    assert paths == [tmp_path / "speed.png", tmp_path / "gap.png"]
+    for p in paths:
+        data = p.read_bytes()
+        assert data.startswith(PNG_MAGIC) and len(data) > 10_000
+    assert sorted(os.listdir(tmp_path)) == ["gap.png", "speed.png"]  # no tmp files left
+    # 2 variants -> 10 x 6 inches at 120 dpi
+    from matplotlib.image import imread
+
+    h, w_px = imread(str(tmp_path / "speed.png")).shape[:2]
+    assert (w_px, h) == (1200, 720)
+    assert ("matplotlib.pyplot" in sys.modules) == pyplot_before  # no pyplot / global backend use
+
+
+def test_plots_degenerate_inputs(tmp_path):
+    empty = frame(empty_columns(0))
+    for f in (plots.plot_speed, plots.plot_gap):
+        p = f(empty, tmp_path / f"{f.__name__}.png", "empty")
+        assert p.read_bytes().startswith(PNG_MAGIC)
+    lead_only = frame(vehicle_block("v", "lead", "lead", np.arange(5) * DT, np.full(5, 10.0)))
+    p = plots.plot_speed(lead_only, tmp_path / "lead.png", "")
+    assert p.stat().st_size > 0
+    p = plots.plot_gap(lead_only, tmp_path / "lead_gap.png", "")
+    assert p.stat().st_size > 0
+
+
+def test_state_runs():
+    t = np.arange(6) * 0.5
+    states = np.array(["Cruise", "Cruise", "Trail", "", "Brake", "Brake"], dtype=object)
+    assert plots._state_runs(t, states) == [("Cruise", 0.0, 1.0), ("Trail", 1.0, 1.5), ("Brake", 2.0, 3.0)]
+    assert plots.state_colour("Brake") != plots.state_colour("Cruise")
+    assert plots.state_colour("???") == plots.UNKNOWN_STATE_COLOUR
+
+
+def test_import_has_no_matplotlib_side_effects():
+    import subprocess
+    import sys
+
+    code = ("import sys, cosim.results, cosim.results.plots, cosim.results.summary, cosim.results.writer; "
+            "print('matplotlib' in sys.modules)")
+    root = Path(__file__).resolve().parents[1]
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=root, check=True,
+                         env={**os.environ, "PYTHONPATH": str(root)})
+    assert out.stdout.strip() == "False"
