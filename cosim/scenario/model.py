@@ -1,0 +1,364 @@
+"""Scenario files: TOML, validated at load time, resolved to SI dataclasses.
+
+    scenario = load("scenarios/paper_fig5.toml")
+
+Every key, its unit and its default are declared once in SCHEMA below; `docs/scenarios.md`
+lists them.  Unknown keys are errors.  Paths are resolved relative to the scenario
+file.  `resolved_toml(scenario)` gives the fully resolved scenario (SI keys, every
+default filled in) that is written next to the results.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from ..control.params import ControllerParams
+from ..events import KINDS as EVENT_KINDS
+from ..events import HostEvent
+from ..hosts import PLANTS, check_steps
+from ..profiles import Phase, Piecewise
+from ..vehicle.params import PRESETS
+from .schema import Key, ScenarioError, Validator, non_negative, positive
+
+CONTROLLERS = ("edacc", "acc", "cc", "sumo-acc")
+_CTRL_FIELDS = {f.name: f for f in dataclasses.fields(ControllerParams)}
+
+
+def _phase_keys() -> dict[str, Key]:
+    return {
+        "at": Key("float", required=True, check=non_negative, unit="s", doc="when the ramp starts"),
+        "speed": Key("speed", required=True, check=non_negative, unit="m/s", doc="target speed"),
+        "accel": Key("float", 1.0, check=positive, unit="m/s^2", doc="ramp rate towards the target"),
+    }
+
+
+SCHEMA: dict[str, Key] = {
+    "scenario": Key("table", required=True, doc="what runs", sub={
+        "name": Key("str", required=True, doc="results go to results/<name>/"),
+        "description": Key("str", "", doc="free text"),
+        "network": Key("str", "motorway", doc="a name from `cosim networks`"),
+        "duration": Key("float", required=True, check=positive, unit="s", doc="simulated time after insertion"),
+        "step": Key("float", 0.1, check=positive, unit="s", doc="SUMO step = controller step"),
+        "plant_step": Key("float", 0.01, check=positive, unit="s", doc="driveline integration step; must divide step"),
+        "step_method": Key("str", "ballistic", choices=("ballistic", "euler"), doc="SUMO's position update"),
+        "seed": Key("int", 42, doc="SUMO's random seed, the same for every variant"),
+        "log_traffic": Key("str", "leaders", choices=("leaders", "all", "none"),
+                           doc="which traffic vehicles get log rows: those a host follows, all, or none"),
+        "log_every": Key("int", 1, check=positive, doc="log every n-th step"),
+    }),
+    "hosts": Key("table", required=True, doc="the string of host vehicles", sub={
+        "count": Key("int", 1, check=positive, doc="number of hosts in the string"),
+        "vehicle": Key("str", "paper-car", choices=tuple(PRESETS), doc="vehicle preset"),
+        "plant": Key("str", "driveline", choices=PLANTS, doc="driveline model, or the paper's lag (Eq. 12)"),
+        "tau": Key("float", 0.5, check=positive, unit="s", doc="time constant of the lag plant"),
+        "speed": Key("speed", required=True, check=non_negative, unit="m/s", doc="initial speed"),
+        "set_speed": Key("speed", required=True, check=positive, unit="m/s", doc="driver's set speed"),
+        "gap": Key("float", None, check=non_negative, unit="m",
+                   doc="initial bumper-to-bumper gap between hosts (default: d_des at the initial speed)"),
+        "lane": Key("int", 0, check=non_negative, doc="lane index (0 = rightmost)"),
+        "depart_pos": Key("float", 100.0, check=non_negative, unit="m",
+                          doc="front of the last host, along the main route"),
+        "depart": Key("float", 0.0, check=non_negative, unit="s",
+                      doc="SUMO time at which the string is inserted (traffic runs before)"),
+        "radar_range": Key("float", 150.0, check=positive, unit="m", doc="radar range"),
+        "backstop": Key("bool", False, doc="let SUMO's safe speed clip commands (speedMode 65); reported as overrides"),
+    }),
+    "lead": Key("table", None, doc="the scripted lead vehicle ahead of the first host (omit for none)", sub={
+        "speed": Key("speed", required=True, check=non_negative, unit="m/s", doc="speed at t = 0"),
+        "gap": Key("float", 8.0, check=non_negative, unit="m", doc="initial gap to the first host"),
+        "length": Key("float", 5.0, check=positive, unit="m", doc="vehicle length"),
+        "profile": Key("tables", [], sub=_phase_keys(), doc="ramps: [[lead.profile]] at, speed(_kmh), accel"),
+    }),
+    "cut_in": Key("tables", [], doc="vehicles that change into the hosts' lane", sub={
+        "at": Key("float", required=True, check=non_negative, unit="s", doc="when it changes into the lane"),
+        "gap": Key("float", 25.0, check=non_negative, unit="m", doc="gap ahead of the target host at that time"),
+        "speed": Key("speed", required=True, check=non_negative, unit="m/s", doc="its constant speed"),
+        "host": Key("int", 0, check=non_negative, doc="string position of the host it cuts in front of"),
+        "from_lane": Key("int", None, check=non_negative, doc="lane it comes from (default: hosts' lane + 1)"),
+        "leave_at": Key("float", None, check=non_negative, unit="s", doc="cut-out: when it changes back"),
+        "lane_change_mode": Key("int", 256, doc="SUMO laneChangeMode for the manoeuvre (0 forces it)"),
+        "lead_time": Key("float", 3.0, check=positive, unit="s", doc="inserted this long before `at`"),
+        "length": Key("float", 5.0, check=positive, unit="m"),
+    }),
+    "speed_zone": Key("tables", [], doc="speed-limit zones by position along the main route (own networks)", sub={
+        "start": Key("float", required=True, check=non_negative, unit="m"),
+        "end": Key("float", required=True, check=positive, unit="m"),
+        "speed": Key("speed", required=True, check=positive, unit="m/s", doc="legal limit inside"),
+    }),
+    "speed_sign": Key("tables", [], doc="timed limit changes, written as a SUMO variableSpeedSign", sub={
+        "at": Key("float", required=True, check=non_negative, unit="s"),
+        "speed": Key("speed", required=True, unit="m/s", doc="new limit; -1 restores the network's"),
+        "edges": Key("list[str]", [], doc="edges it covers (default: the whole main route)"),
+    }),
+    "event": Key("tables", [], doc="timed host events", sub={
+        "at": Key("float", required=True, check=non_negative, unit="s"),
+        "kind": Key("str", required=True, choices=EVENT_KINDS, doc="flat, fault or set"),
+        "value": Key("bool", True, doc="the flag's new value"),
+        "host": Key("int", None, check=non_negative, doc="string position (default: every host)"),
+    }),
+    "traffic": Key("table", {"route_files": [], "wheel_route_files": []}, doc="background SUMO traffic", sub={
+        "route_files": Key("list[str]", [], doc="route files, relative to the scenario file"),
+        "wheel_route_files": Key("list[str]", [],
+                                 doc="route files inside the eclipse-sumo wheel, relative to tools/game/"),
+    }),
+    "sumo": Key("table", {"extra_args": [], "lanechange_duration": 0.0, "neighbor_radar": True},
+                doc="SUMO options", sub={
+        "extra_args": Key("list[str]", [], doc="more sumo command-line options"),
+        "lanechange_duration": Key("float", 0.0, check=non_negative, unit="s",
+                                   doc="lane changes take this long (0: instant, SUMO's default)"),
+        "neighbor_radar": Key("bool", True, doc="the radar also sees a car entering the lane (getNeighbors)"),
+    }),
+    "variants": Key("dict", required=True, doc="[variants.NAME] controller = ..., params = {...}"),
+}
+
+VARIANT_KEYS: dict[str, Key] = {
+    "controller": Key("str", required=True, choices=CONTROLLERS, doc="edacc, acc, cc or sumo-acc"),
+    "vehicle": Key("str", None, choices=tuple(PRESETS), doc="override the hosts' vehicle preset"),
+    "plant": Key("str", None, choices=PLANTS, doc="override the hosts' plant"),
+    "params": Key("dict", {}, doc="ControllerParams overrides, e.g. {time_headway = 1.2}"),
+    "paper_gains": Key("bool", False, doc="use the paper's printed PI gains (unstable, see docs)"),
+    "description": Key("str", ""),
+}
+
+
+@dataclass(frozen=True)
+class Variant:
+    name: str
+    controller: str
+    vehicle: str
+    plant: str
+    params: ControllerParams
+    paper_gains: bool
+    overrides: dict[str, Any]
+    description: str = ""
+
+
+@dataclass(frozen=True)
+class CutIn:
+    at: float
+    gap: float
+    speed: float
+    host: int
+    from_lane: int
+    leave_at: float | None
+    lane_change_mode: int
+    lead_time: float
+    length: float
+
+
+@dataclass(frozen=True)
+class Zone:
+    start: float
+    end: float
+    speed: float
+
+
+@dataclass(frozen=True)
+class Sign:
+    at: float
+    speed: float
+    edges: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class Lead:
+    profile: Piecewise
+    gap: float
+    length: float
+
+
+@dataclass(frozen=True)
+class Scenario:
+    path: Path
+    name: str
+    description: str
+    network: str
+    duration: float
+    step: float
+    plant_step: float
+    step_method: str
+    seed: int
+    log_traffic: str
+    log_every: int
+    hosts: dict[str, Any]
+    lead: Lead | None
+    cut_ins: tuple[CutIn, ...]
+    zones: tuple[Zone, ...]
+    signs: tuple[Sign, ...]
+    events: tuple[HostEvent, ...]
+    route_files: tuple[Path, ...]
+    sumo: dict[str, Any]
+    variants: tuple[Variant, ...]
+    raw: dict[str, Any]  # the validated document, SI keys, defaults filled in
+
+    def variant(self, name: str) -> Variant:
+        for v in self.variants:
+            if v.name == name:
+                return v
+        raise KeyError(name)
+
+
+def load(path: str | Path) -> Scenario:
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as e:
+        raise ScenarioError(path, "", f"cannot read: {e.strerror or e}") from None
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ScenarioError(path, "", f"not valid TOML: {e}") from None
+    return from_dict(doc, path)
+
+
+def from_dict(doc: dict[str, Any], path: Path) -> Scenario:
+    val = Validator(path)
+    d = val.table(doc, SCHEMA, "")
+    sc, hosts = d["scenario"], d["hosts"]
+    try:
+        check_steps(sc["step"], sc["plant_step"])
+    except ValueError as e:
+        val.fail("scenario.plant_step", str(e))
+    n_steps = sc["duration"] / sc["step"]
+    if abs(n_steps - round(n_steps)) > 1e-6:
+        val.fail("scenario.duration", f"must be a whole number of steps of {sc['step']} s")
+
+    lead = None
+    if d["lead"] is not None:
+        phases = tuple(Phase(p["at"], p["speed"], p["accel"]) for p in d["lead"]["profile"])
+        ats = [p.at for p in phases]
+        if ats != sorted(ats):
+            val.fail("lead.profile", "phases must be in time order")
+        lead = Lead(Piecewise(d["lead"]["speed"], phases), d["lead"]["gap"], d["lead"]["length"])
+
+    cut_ins = []
+    for i, c in enumerate(d["cut_in"]):
+        if c["host"] >= hosts["count"]:
+            val.fail(f"cut_in[{i}].host", f"there are only {hosts['count']} hosts")
+        if c["leave_at"] is not None and c["leave_at"] <= c["at"]:
+            val.fail(f"cut_in[{i}].leave_at", "must be after at")
+        if c["at"] - c["lead_time"] < 0:
+            val.fail(f"cut_in[{i}].at", f"must be at least lead_time = {c['lead_time']} s")
+        from_lane = c["from_lane"] if c["from_lane"] is not None else hosts["lane"] + 1
+        if from_lane == hosts["lane"]:
+            val.fail(f"cut_in[{i}].from_lane", "must differ from the hosts' lane")
+        cut_ins.append(CutIn(c["at"], c["gap"], c["speed"], c["host"], from_lane, c["leave_at"],
+                             c["lane_change_mode"], c["lead_time"], c["length"]))
+
+    zones = []
+    for i, z in enumerate(d["speed_zone"]):
+        if z["end"] <= z["start"]:
+            val.fail(f"speed_zone[{i}].end", "must be after start")
+        zones.append(Zone(z["start"], z["end"], z["speed"]))
+    zs = sorted(zones, key=lambda z: z.start)
+    for a, b in zip(zs, zs[1:]):
+        if b.start < a.end:
+            val.fail("speed_zone", f"zones {a.start:g}-{a.end:g} m and {b.start:g}-{b.end:g} m overlap")
+
+    signs = []
+    for i, s in enumerate(d["speed_sign"]):
+        if s["speed"] <= 0 and s["speed"] != -1 and s["speed"] * 3.6 != -1:
+            val.fail(f"speed_sign[{i}].speed", "must be > 0, or -1 to restore the network's limit")
+        signs.append(Sign(s["at"], -1.0 if s["speed"] < 0 else s["speed"], tuple(s["edges"])))
+
+    events = []
+    for i, e in enumerate(d["event"]):
+        if e["host"] is not None and e["host"] >= hosts["count"]:
+            val.fail(f"event[{i}].host", f"there are only {hosts['count']} hosts")
+        events.append(HostEvent(e["at"], e["kind"], e["value"], e["host"]))
+
+    base = path.parent
+    route_files = []
+    for i, f in enumerate(d["traffic"]["route_files"]):
+        p = (base / f).resolve()
+        if not p.is_file():
+            val.fail(f"traffic.route_files[{i}]", f"no such file: {p}")
+        route_files.append(p)
+    if d["traffic"]["wheel_route_files"]:
+        from ..sumo.networks import sumo_home
+
+        game = sumo_home() / "tools" / "game"
+        for i, f in enumerate(d["traffic"]["wheel_route_files"]):
+            p = game / f
+            if not p.is_file():
+                val.fail(f"traffic.wheel_route_files[{i}]", f"not in the eclipse-sumo wheel: {p}")
+            route_files.append(p)
+
+    variants = _variants(val, d["variants"], hosts)
+    raw = dict(d)
+    raw["variants"] = {v.name: _variant_raw(v) for v in variants}
+    return Scenario(
+        path=path.resolve(), name=sc["name"], description=sc["description"], network=sc["network"],
+        duration=sc["duration"], step=sc["step"], plant_step=sc["plant_step"], step_method=sc["step_method"],
+        seed=sc["seed"], log_traffic=sc["log_traffic"], log_every=sc["log_every"], hosts=hosts, lead=lead,
+        cut_ins=tuple(cut_ins), zones=tuple(zones), signs=tuple(signs), events=tuple(events),
+        route_files=tuple(route_files), sumo=d["sumo"], variants=variants, raw=raw,
+    )
+
+
+def _variants(val: Validator, data: dict, hosts: dict) -> tuple[Variant, ...]:
+    if not data:
+        val.fail("variants", "declare at least one [variants.NAME] table")
+    out = []
+    for name, vd in data.items():
+        where = f"variants.{name}"
+        v = val.table(vd, VARIANT_KEYS, where)
+        overrides = dict(v["params"])
+        for k, x in overrides.items():
+            if k not in _CTRL_FIELDS:
+                val.fail(f"{where}.params.{k}", f"unknown controller parameter; allowed: {', '.join(sorted(_CTRL_FIELDS))}")
+            if k.startswith("use_"):
+                val.fail(f"{where}.params.{k}", "is set by the controller (edacc, acc, cc), not by params")
+            want = _CTRL_FIELDS[k].type
+            if isinstance(x, bool) != ("bool" in str(want)) or not isinstance(x, (int, float, str, bool)):
+                val.fail(f"{where}.params.{k}", f"has the wrong type ({type(x).__name__})")
+        controller = v["controller"]
+        kw = dict(overrides)
+        kw.setdefault("radar_range", hosts["radar_range"])
+        try:
+            if controller == "sumo-acc":
+                params = ControllerParams(**kw)
+            elif v["paper_gains"]:
+                paper = ControllerParams.paper()
+                kw = {"kp": paper.kp, "ki": paper.ki, "reference_filter": False, **kw}
+                params = ControllerParams.for_controller(controller, **kw)
+            else:
+                params = ControllerParams.for_controller(controller, **kw)
+        except (TypeError, ValueError) as e:
+            val.fail(f"{where}.params", str(e))
+        out.append(Variant(name, controller, v["vehicle"] or hosts["vehicle"], v["plant"] or hosts["plant"],
+                           params, v["paper_gains"], overrides, v["description"]))
+    return tuple(out)
+
+
+def _variant_raw(v: Variant) -> dict[str, Any]:
+    d: dict[str, Any] = {"controller": v.controller, "vehicle": v.vehicle, "plant": v.plant,
+                         "paper_gains": v.paper_gains, "description": v.description}
+    d["params"] = {k: val for k, val in dataclasses.asdict(v.params).items() if val is not None}
+    return d
+
+
+def resolved_toml(sc: Scenario) -> str:
+    """The fully resolved scenario: SI keys, every default filled in, absolute paths."""
+    import tomli_w
+
+    def clean(x):
+        if isinstance(x, dict):
+            return {k: clean(v) for k, v in x.items() if v is not None}
+        if isinstance(x, list):
+            return [clean(v) for v in x]
+        if isinstance(x, tuple):
+            return [clean(v) for v in x]
+        if isinstance(x, float) and (x != x or x in (float("inf"), float("-inf"))):
+            return str(x)
+        return x
+
+    raw = clean(dict(sc.raw))
+    raw["traffic"] = {"route_files": [str(p) for p in sc.route_files]}
+    header = (f"# Fully resolved scenario, written by cosim from {sc.path}.\n"
+              "# Units are SI (m, s, m/s, m/s^2); every default is filled in.  `cosim run` accepts this file.\n")
+    return header + tomli_w.dumps(raw)
