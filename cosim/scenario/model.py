@@ -338,7 +338,9 @@ def _variants(val: Validator, data: dict, hosts: dict) -> tuple[Variant, ...]:
 def _variant_raw(v: Variant) -> dict[str, Any]:
     d: dict[str, Any] = {"controller": v.controller, "vehicle": v.vehicle, "plant": v.plant,
                          "paper_gains": v.paper_gains, "description": v.description}
-    d["params"] = {k: val for k, val in dataclasses.asdict(v.params).items() if val is not None}
+    # every controller parameter, resolved; the use_* switches follow from `controller`
+    d["params"] = {k: val for k, val in dataclasses.asdict(v.params).items()
+                   if val is not None and not k.startswith("use_")}
     return d
 
 
