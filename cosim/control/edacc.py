@@ -7,11 +7,12 @@ spacing distances.
 
 Laws (all vectorised, all limited to [a_min, a_max] = [-4.9, 2.45] m/s^2):
 * Cruise, Speed_Limit: PI on the speed error (Eq. 13) with a reference prefilter and
-  conditional-integration anti-windup, reference v_ref = min(v_set, v_GPS);
+  conditional-integration anti-windup, reference v_ref = min(v_set, v_GPS); the GPS
+  look-ahead profile before a lower limit bypasses the prefilter, with feed-forward;
   capped by the gap law whenever a leader is within d_max (never closes in blindly).
 * Trail (Gap_Reduction + Adaptive_Speed): constant time headway, Rajamani's
   a_des = ((v_l - v) + lambda (gap - d0 - h v)) / h, or the paper's PID on spacing;
-  capped by the cruise law so the host never exceeds v_ref.
+  capped by k_p (v_ref - v) (not below -comfort_decel) so the host never exceeds v_ref.
 * Brake: the stronger of the gap law and the constant deceleration that matches the
   leader's speed within the gap left, never positive.
 * Flat: hold the command for `flat_hold`, then reduce it at `flat_jerk` to a gentle
@@ -102,16 +103,24 @@ class EDACC:
         ])
         return d_des, d_min, d_max
 
+    def lookahead(self, m: Measurements) -> np.ndarray:
+        """m/s: the planned profile sqrt(v_next^2 + 2 b d) before a lower limit ahead (inf where none).
+
+        Decelerating at b = limit_decel along it reaches the next limit exactly at its sign.
+        (A higher limit ahead needs no plan: its profile would lie above the present limit.)"""
+        p = self.p
+        if not (p.use_speed_limit and p.limit_lookahead):
+            return np.full(self.n, np.inf)
+        with np.errstate(invalid="ignore"):
+            ahead = np.sqrt(m.next_limit ** 2 + 2.0 * p.limit_decel * np.maximum(m.next_limit_dist, 0.0))
+        return np.where(np.isfinite(m.next_limit) & (m.next_limit < m.v_limit), ahead, np.inf)
+
     def reference(self, m: Measurements) -> tuple[np.ndarray, np.ndarray]:
         """(v_ref, zone): the speed limit with look-ahead, where Speed_Limit is on."""
         p = self.p
         if not p.use_speed_limit:
             return m.v_set, np.zeros(self.n, bool)
-        v_gps = m.v_limit
-        if p.limit_lookahead:
-            with np.errstate(invalid="ignore"):
-                ahead = np.sqrt(m.next_limit ** 2 + 2.0 * p.limit_decel * np.maximum(m.next_limit_dist, 0.0))
-            v_gps = np.minimum(v_gps, np.where(np.isfinite(m.next_limit), ahead, np.inf))
+        v_gps = np.minimum(m.v_limit, self.lookahead(m))
         zone = v_gps < m.v_set
         return np.minimum(m.v_set, v_gps), zone
 
@@ -124,6 +133,7 @@ class EDACC:
         vl = np.where(has, m.v_leader, np.nan)
         d_des, d_min, d_max = self.distances(v, vl)
         v_ref, zone = self.reference(m)
+        v_plan = self.lookahead(m)
         hyst_v, hyst_d = p.speed_hysteresis, p.gap_hysteresis
 
         with np.errstate(invalid="ignore"):
@@ -147,9 +157,16 @@ class EDACC:
         fresh = ~np.isin(was, list(SPEED_CONTROL)) | np.isnan(self.v_ref_f)
         r_f = np.where(fresh, v, self.v_ref_f)
         r_f = v_ref + (r_f - v_ref) * (np.exp(-dt / self._tf) if self._tf > 0 else 0.0)
+        # The look-ahead profile is a planned deceleration already: through the prefilter
+        # (a ramp lags it by T_f = 4.5 s) the host reached the sign ~15 km/h too fast.  It is
+        # tracked directly, its slope d/dt sqrt(v_n^2 + 2 b d) = -b v / v_plan fed forward.
+        on_plan = v_plan <= r_f
+        r_f = np.minimum(r_f, v_plan)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            a_ff = np.where(on_plan, -p.limit_decel * np.minimum(v / np.maximum(v_plan, 0.1), 1.0), 0.0)
         integral = np.where(fresh, 0.0, self.integral)
         e = r_f - v
-        a_cruise = p.kp * e + p.ki * integral
+        a_cruise = p.kp * e + p.ki * integral + a_ff
 
         # --- gap law -----------------------------------------------------------------
         in_range = has & (gap < d_max + hyst_d)
@@ -176,10 +193,18 @@ class EDACC:
         floor = np.where(too_close, -p.flat_emergency_decel, -p.flat_decel)
         a_flat = np.maximum(np.minimum(ramp, a_gap), floor)
 
+        # --- speed cap of Trail: never faster than v_ref ---------------------------------
+        # A proportional law on the raw reference, not the PI: the PI's prefilter and
+        # integrator restart from v at every step outside the speed modes, which made the
+        # cap k_p (v_ref - v)(1 - exp(-dt/T_f)), i.e. almost 0 and dependent on dt, so
+        # that a host slower than its leader crawled up to it.  Slowing down to a lower
+        # v_ref is done at no more than comfort_decel (safety braking is the gap law's job).
+        a_cap = np.maximum(p.kp * (v_ref - v), -p.comfort_decel)
+
         a_speed = np.minimum(a_cruise, a_gap)
         a = np.select(
             [mode == Mode.CRUISE, mode == Mode.SPEED_LIMIT, mode == Mode.TRAIL, mode == Mode.BRAKE, mode == Mode.FLAT],
-            [a_speed, a_speed, np.minimum(a_gap, a_cruise), a_brake, a_flat],
+            [a_speed, a_speed, np.minimum(a_gap, a_cap), a_brake, a_flat],
             default=np.nan,
         )
         engaged = ~np.isnan(a)

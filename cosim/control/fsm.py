@@ -28,17 +28,18 @@ from .modes import ACTIVE, ON, Mode
 
 # Predicate names the guards may use.  Hysteresis: the *_stay variants are the wider
 # bands that keep a vehicle in a mode it is already in.
-PREDICATES = (
-    "set",  # SET button: the driver has switched the system on
-    "fault",  # Fault flag: a sensor or actuator fault
-    "flat",  # tyre-pressure sensor reports a flat tyre
-    "too_close",  # gap < d_min
-    "too_close_stay",  # gap < d_min + gap_hysteresis
-    "follow",  # a leader within d_max, slower than the reference speed, and gap > d_min
-    "follow_stay",  # a leader within d_max + gap_hysteresis, slower than v_ref + speed_hysteresis
-    "zone",  # a speed limit (GPS, with look-ahead) below the set speed
-    "stopped",  # host speed below the standstill threshold
-)
+PREDICATE_DOCS: dict[str, str] = {
+    "set": "SET button: the driver has switched the system on",
+    "fault": "Fault flag: a sensor or actuator fault",
+    "flat": "the tyre-pressure sensor reports a flat tyre",
+    "too_close": "a leader in radar range with gap < d_min",
+    "too_close_stay": "a leader in radar range with gap < d_min + gap_hysteresis",
+    "follow": "a leader with gap < d_max, slower than v_ref - speed_hysteresis, and gap >= d_min",
+    "follow_stay": "a leader with gap < d_max + gap_hysteresis, slower than v_ref + speed_hysteresis",
+    "zone": "a speed limit (GPS, with look-ahead) below the set speed",
+    "stopped": "host speed below the standstill threshold",
+}
+PREDICATES = tuple(PREDICATE_DOCS)
 
 
 @dataclass(frozen=True)
@@ -76,7 +77,8 @@ TABLE: tuple[Transition, ...] = (
     Transition(_m(Mode.OFF), S, "set", 1, True, "OFF->ON", "ON is entered in its default child, Standby"),
     Transition(ACTIVE, S, "fault", 2, True, "Active->Standby", "Fault hands the car to the driver, also in Flat"),
     # -- Standby: the paper's rows 01, 03, 04 and [Flat] ------------------------------------
-    Transition(_m(S), F, "flat & !fault", 3, True, "[Flat]&&[!Fault]"),
+    Transition(_m(S), F, "flat & !fault", 3, True, "[Flat]&&[!Fault]",
+               "'Flat = 1 and Fault = 0', as printed"),
     Transition(_m(S), B, "too_close & !flat & !fault", 4, True, "03",
                "the OCR lost the '!' of [!Flat]: a flat tyre goes to Flat, not to Brake"),
     Transition(_m(S), T, "follow & !flat & !fault", 5, False, "added",
@@ -87,7 +89,8 @@ TABLE: tuple[Transition, ...] = (
                "'v_GPS >= v_s and d >= d_max' read as 'no zone and no slower leader to trail'"),
     # -- Active ---------------------------------------------------------------------------
     Transition(_m(C, T, B, L), F, "flat", 10, True, "[Flat]", "Flat = 1 from every Active state"),
-    Transition(_m(C, T, L), B, "too_close", 11, True, "13, 23, 43"),
+    Transition(_m(C, T, L), B, "too_close", 11, True, "13, 23, 43",
+               "'d < d_min', as printed; urgent (no dwell), and before every row but OFF, Fault and Flat"),
     Transition(_m(C, L), T, "follow", 12, False, "12, 42",
                "Table 2 asks d > d_des, which leaves d_min < d <= d_des without a row (a cut-in "
                "inside d_des would stay in Cruise); resolved to d > d_min"),
@@ -101,8 +104,12 @@ TABLE: tuple[Transition, ...] = (
                "'(d >= d_max) or (v_s <= v_l and d > d_min)': the leader is gone or faster"),
     Transition(_m(B), T, "!too_close_stay & follow", 17, False, "32",
                "Table 2 asks d_des < d; resolved to d > d_min + hysteresis, as for row 12"),
-    Transition(_m(B), L, "!too_close_stay & !follow & zone", 18, False, "34"),
-    Transition(_m(B), C, "!too_close_stay & !follow & !zone", 19, False, "31"),
+    Transition(_m(B), L, "!too_close_stay & !follow & zone", 18, False, "34",
+               "'(d >= d_max) or (v_GPS <= v_l and d > d_min)': the gap has recovered past "
+               "d_min + hysteresis and there is no slower leader to trail, inside a zone"),
+    Transition(_m(B), C, "!too_close_stay & !follow & !zone", 19, False, "31",
+               "'(d >= d_max) or (v_s <= v_l and d > d_min)': the gap has recovered past "
+               "d_min + hysteresis and there is no slower leader to trail"),
     # -- leaving Flat: Table 2 has no row -----------------------------------------------------
     Transition(_m(F), S, "!flat & stopped", 20, False, "added",
                "Flat holds until standstill; the system returns to Standby once the tyre is fixed"),
@@ -184,6 +191,13 @@ def to_markdown(table: tuple[Transition, ...] = TABLE) -> str:
     for t in sorted(table, key=lambda r: r.priority):
         lines.append(f"| {t.priority} | {_src_name(t.src)} | {t.dst.label} | `{t.guard}` | "
                      f"{'yes' if t.urgent else 'after dwell'} | {t.paper} | {t.note} |")
+    return "\n".join(lines)
+
+
+def predicates_markdown() -> str:
+    """The predicate glossary of docs/state_machine.md."""
+    lines = ["| predicate | true when |", "|---|---|"]
+    lines += [f"| `{name}` | {doc} |" for name, doc in PREDICATE_DOCS.items()]
     return "\n".join(lines)
 
 

@@ -1,8 +1,8 @@
 """Controller parameters, frozen, with units and sources.
 
 `ControllerParams()` is cosim's default EDACC.  `ControllerParams.paper()` keeps the
-paper's printed PI gains, which do not work (see `docs/model.md` and
-tests/test_cruise.py): with the tau = 0.5 s lag in the loop the cruise loop
+paper's printed PI gains, which do not work (see `docs/controller.md` and
+tests/test_controller.py): with the tau = 0.5 s lag in the loop the cruise loop
 tau s^3 + s^2 + k_p s + k_I fails Routh-Hurwitz (k_p < tau k_I).
 
 Default PI gains: pole placement on the paper's own design model (Eq. 12, tau = 0.5 s).
@@ -38,7 +38,8 @@ class ControllerParams:
     min_gap_floor: float = 2.0  # m, d_min at standstill
     max_headway: float = 3.0  # s, d_max >= d0 + max_headway * v
     max_gap_margin: float = 10.0  # m, d_max >= d_des + this
-    comfort_decel: float = 1.5  # m/s^2, d_max leaves room to match a slower leader at this decel
+    comfort_decel: float = 1.5  # m/s^2, d_max leaves room to match a slower leader at this decel;
+    # also the strongest deceleration Trail's speed cap (never above v_ref) asks for
     radar_range: float = 150.0  # m, leaders farther away are not seen (long-range ACC radar)
 
     # --- cruise PI (paper Eq. 13) ---

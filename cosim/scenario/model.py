@@ -364,3 +364,24 @@ def resolved_toml(sc: Scenario) -> str:
     header = (f"# Fully resolved scenario, written by cosim from {sc.path}.\n"
               "# Units are SI (m, s, m/s, m/s^2); every default is filled in.  `cosim run` accepts this file.\n")
     return header + tomli_w.dumps(raw)
+
+
+def schema_markdown() -> str:
+    """The key reference of docs/scenarios.md, generated from SCHEMA and VARIANT_KEYS."""
+    rows = ["| key | type | unit | default | meaning |", "|---|---|---|---|---|"]
+
+    def walk(schema: dict[str, Key], prefix: str) -> None:
+        for name, k in schema.items():
+            path = f"{prefix}{name}"
+            kind = {"speed": "number (or `_kmh`)", "tables": "array of tables", "table": "table",
+                    "dict": "table"}.get(k.kind, k.kind)
+            if k.choices:
+                kind += ": " + ", ".join(f"`{c}`" for c in k.choices)
+            default = "required" if k.required else ("" if k.default in (None, [], {}) or k.sub else f"`{k.default}`")
+            rows.append(f"| `{path}` | {kind} | {k.unit} | {default} | {k.doc} |")
+            if k.sub:
+                walk(k.sub, f"{path}{'[].' if k.kind == 'tables' else '.'}")
+
+    walk(SCHEMA, "")
+    walk(VARIANT_KEYS, "variants.NAME.")
+    return "\n".join(rows)

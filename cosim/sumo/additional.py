@@ -31,16 +31,18 @@ def _attrs(**kw) -> str:
 
 def additional_xml(*, host_length: float, lead_length: float, cutin_length: float, time_headway: float,
                    set_speed: float, backstop: bool, signs: tuple[VSS, ...] = ()) -> str:
-    # Hosts are commanded with speedMode 0 (or 65 as a backstop).  tau = 0.1 s keeps SUMO's
-    # safe-speed backstop from clipping ACC commands at normal gaps (shared/notes/libsumo.md).
+    # Hosts and scripted actors are commanded with speedMode 0 (hosts 65 as a backstop).  Their
+    # Krauss tau = 0.1 s keeps SUMO's safe-speed backstop from clipping ACC commands at normal gaps
+    # (shared/notes/libsumo.md) and lets SUMO insert them at ACC gaps (its insertion check uses
+    # the vType's car-following model).
     common = dict(sigma=0, speedFactor=1, speedDev=0, accel=2.45, decel=4.9, emergencyDecel=9.0)
     lines = ['<?xml version="1.0" encoding="UTF-8"?>', "<!-- written by cosim for one run -->", "<additional>"]
-    lines.append(f"    <vType {_attrs(id=HOST_TYPE, length=host_length, minGap=HOST_MIN_GAP, maxSpeed=70, tau=0.1 if backstop else 1.0, color='1,0,0', **common)}/>")
+    lines.append(f"    <vType {_attrs(id=HOST_TYPE, length=host_length, minGap=HOST_MIN_GAP, maxSpeed=70, tau=0.1, color='1,0,0', **common)}/>")
     # SUMO's own ACC (carFollowModel ACC): desired time gap = tau; it tracks maxSpeed (= set speed)
     # and the lane limit.  Gains are SUMO's defaults.
     lines.append(f"    <vType {_attrs(id=SUMO_ACC_TYPE, carFollowModel='ACC', length=host_length, minGap=HOST_MIN_GAP, maxSpeed=set_speed, tau=time_headway, color='1,0.5,0', **common)}/>")
-    lines.append(f"    <vType {_attrs(id=LEAD_TYPE, length=lead_length, minGap=HOST_MIN_GAP, maxSpeed=70, color='0,0,1', **common)}/>")
-    lines.append(f"    <vType {_attrs(id=CUTIN_TYPE, length=cutin_length, minGap=HOST_MIN_GAP, maxSpeed=70, color='1,1,0', **common)}/>")
+    lines.append(f"    <vType {_attrs(id=LEAD_TYPE, length=lead_length, minGap=HOST_MIN_GAP, maxSpeed=70, tau=0.1, color='0,0,1', **common)}/>")
+    lines.append(f"    <vType {_attrs(id=CUTIN_TYPE, length=cutin_length, minGap=HOST_MIN_GAP, maxSpeed=70, tau=0.1, color='1,1,0', **common)}/>")
     for s in signs:
         lines.append(f"    <variableSpeedSign {_attrs(id=s.id, lanes=' '.join(s.lanes))}>")
         for t, v in s.steps:

@@ -1,0 +1,93 @@
+"""The paper's Fig. 4 and Fig. 5 scenarios, run through the real CLI and libsumo, tell the paper's story."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+pytestmark = [pytest.mark.sumo, pytest.mark.slow]
+KMH = 3.6
+
+
+@pytest.fixture(scope="module")
+def fig5(tmp_path_factory):
+    out = tmp_path_factory.mktemp("fig5")
+    p = subprocess.run([sys.executable, "-m", "cosim", "run", str(ROOT / "scenarios" / "paper_fig5.toml"),
+                        "--out", str(out), "--quiet"], capture_output=True, text=True, timeout=900)
+    assert p.returncode == 0, p.stderr
+    return pd.read_parquet(out / "log.parquet"), json.loads((out / "summary.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def fig4(tmp_path_factory):
+    out = tmp_path_factory.mktemp("fig4")
+    p = subprocess.run([sys.executable, "-m", "cosim", "run", str(ROOT / "scenarios" / "paper_fig4.toml"),
+                        "--out", str(out), "--quiet", "--no-plot"], capture_output=True, text=True, timeout=900)
+    assert p.returncode == 0, p.stderr
+    return pd.read_parquet(out / "log.parquet"), json.loads((out / "summary.json").read_text())
+
+
+def host(df, variant):
+    h = df[(df.role == "host") & (df.variant == variant)]
+    return h.t.to_numpy(), h.v.to_numpy() * KMH, h
+
+
+def window(t, v, a, b):
+    return v[(t >= a) & (t <= b)]
+
+
+def test_fig5_edacc_narrative(fig5):
+    df, summary = fig5
+    t, v, h = host(df, "edacc")
+    assert np.abs(window(t, v, 85, 100) - 40).max() <= 2.0  # follows the lead at 40 km/h
+    assert np.abs(window(t, v, 130, 150) - 60).max() <= 1.0  # lead at 65: holds the set speed
+    assert np.abs(window(t, v, 200, 225) - 50).max() <= 2.0  # follows the 50 km/h cut-in
+    assert np.abs(window(t, v, 280, 300) - 60).max() <= 1.0  # cut-in gone: back to 60
+    lim = h.v_limit.to_numpy() * KMH
+    t_zone = t[np.argmax(lim < 59.0)]
+    assert 290 <= t_zone <= 310  # the zone begins at about 300 s
+    m = (t >= t_zone + 30) & (t <= 400)
+    assert np.abs(v[m] - lim[m]).max() <= 1.5  # honours the speed limit
+    flat = t >= 400
+    assert h.a.to_numpy()[flat][:-1].min() >= -2.0  # no hard braking with a flat tyre
+    assert v[-1] < 0.01 and (h.state.to_numpy()[t >= 420] == "Flat").all()  # stopped, and stays in Flat
+    assert {"Cruise", "Trail", "Speed_Limit", "Flat"} <= set(h.state)
+
+
+def test_fig5_acc_ignores_zone_and_flat(fig5):
+    df, summary = fig5
+    t, v, h = host(df, "acc")
+    assert np.abs(window(t, v, 330, 400) - 60).max() <= 1.0  # drives through the 50 km/h zone at 60
+    assert window(t, v, 400, 520).min() > 55  # drives on after the flat tyre
+    assert not {"Speed_Limit", "Flat"} & set(h.state)
+
+
+def test_fig5_no_collisions(fig5):
+    _, summary = fig5
+    assert summary["complete"]
+    for name, var in summary["variants"].items():
+        assert var["collisions"]["count"] == 0, name
+        assert var["teleports"] == 0 and var["overrides"] == 0
+
+
+def test_fig4_acc_follows_and_stops(fig4):
+    df, summary = fig4
+    t, v, h = host(df, "acc")
+    assert np.abs(window(t, v, 170, 200) - 40).max() <= 1.0  # follows the lead at 40 km/h
+    assert np.abs(window(t, v, 300, 350) - 60).max() <= 1.0  # lead at 70: holds 60
+    assert window(t, v, 440, 450).max() < 0.01  # stopped behind the stopped lead
+    assert h.gap.to_numpy()[-1] >= 5.0 - 1e-6  # at d0 or more
+    assert summary["variants"]["acc"]["collisions"]["count"] == 0
+
+
+def test_fig4_cc_holds_60_and_collides(fig4):
+    df, summary = fig4
+    t, v, _ = host(df, "cc")
+    assert np.abs(window(t, v, 30, 450) - 60).max() <= 1.0  # conventional cruise ignores the lead
+    cols = summary["variants"]["cc"]["collisions"]
+    assert cols["count"] >= 1 and cols["list"][0]["collider"] == "host0"  # the honest result
