@@ -1,14 +1,16 @@
-"""Generate the documentation that is derived from the transition table (cosim.control.fsm.TABLE).
+"""Generate the documentation that is derived from code held as data.
 
-    python -m cosim.docgen            # (re)write docs/state_machine.md and the generated
-                                      # block of docs/controller.md
-    python -m cosim.docgen --check    # exit 1 if either differs from the table
+    python -m cosim.docgen            # (re)write every generated file and block
+    python -m cosim.docgen --check    # exit 1 if any differs from the code
 
-* docs/state_machine.md is generated whole (header, mermaid diagram, tables);
-* docs/controller.md is written by hand except the block between the markers
-  `<!-- BEGIN generated: table2 -->` and `<!-- END generated: table2 -->`, the list of
-  Table 2 interpretations (the rows' `note` fields with the paper row IDs).
-tests/test_docs.py checks both, so the docs, the table and the code cannot drift apart.
+* docs/state_machine.md is generated whole from the transition table (cosim.control.fsm.TABLE):
+  header, mermaid diagram, tables;
+* hand-written files hold generated blocks between the markers
+  `<!-- BEGIN generated: NAME ... -->` and `<!-- END generated: NAME -->`:
+  - docs/controller.md, block `table2`: the Table 2 interpretations (the rows' `note` fields);
+  - docs/results.md, block `columns`: the log's columns (cosim.layout.COLUMNS);
+  - docs/scenarios.md, block `keys`: every scenario key (cosim.scenario.model.SCHEMA).
+tests/test_docs.py checks them all, so the docs and the code cannot drift apart.
 """
 
 from __future__ import annotations
@@ -24,7 +26,26 @@ from .control.params import ControllerParams
 DOCS = Path(__file__).resolve().parent.parent / "docs"
 STATE_MACHINE_MD = DOCS / "state_machine.md"
 CONTROLLER_MD = DOCS / "controller.md"
+RESULTS_MD = DOCS / "results.md"
+SCENARIOS_MD = DOCS / "scenarios.md"
 BLOCK = "table2"
+
+
+def _columns_md() -> str:
+    from .layout import markdown_table
+
+    return markdown_table()
+
+
+def _keys_md() -> str:
+    from .scenario.model import schema_markdown
+
+    return schema_markdown()
+
+
+def blocks() -> list[tuple[Path, str, "object"]]:
+    """(file, block name, generator) of every generated block in a hand-written file."""
+    return [(CONTROLLER_MD, BLOCK, table2_md), (RESULTS_MD, "columns", _columns_md), (SCENARIOS_MD, "keys", _keys_md)]
 
 HEADER = """\
 # The EDACC state machine
@@ -121,24 +142,25 @@ def with_block(text: str, content: str, name: str = BLOCK) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--check", action="store_true", help="only compare, exit 1 if docs/state_machine.md is stale")
+    ap.add_argument("--check", action="store_true", help="only compare, exit 1 if a generated doc is stale")
     args = ap.parse_args(argv)
     text = state_machine_md()
-    ctrl = CONTROLLER_MD.read_text(encoding="utf-8") if CONTROLLER_MD.exists() else None
     if args.check:
         current = STATE_MACHINE_MD.read_text(encoding="utf-8") if STATE_MACHINE_MD.exists() else ""
         stale = [STATE_MACHINE_MD] if current != text else []
-        if ctrl is None or generated_block(ctrl) != table2_md():
-            stale.append(CONTROLLER_MD)
+        for path, name, gen in blocks():
+            doc = path.read_text(encoding="utf-8") if path.exists() else ""
+            if generated_block(doc, name) != gen():
+                stale.append(path)
         for f in stale:
             print(f"{f} is stale; run python -m cosim.docgen", file=sys.stderr)
         return 1 if stale else 0
     STATE_MACHINE_MD.parent.mkdir(parents=True, exist_ok=True)
     STATE_MACHINE_MD.write_text(text, encoding="utf-8")
     print(f"wrote {STATE_MACHINE_MD}")
-    if ctrl is not None:
-        CONTROLLER_MD.write_text(with_block(ctrl, table2_md()), encoding="utf-8")
-        print(f"updated the generated block of {CONTROLLER_MD}")
+    for path, name, gen in blocks():
+        path.write_text(with_block(path.read_text(encoding="utf-8"), gen(), name), encoding="utf-8")
+        print(f"updated the generated block {name!r} of {path}")
     return 0
 
 

@@ -76,7 +76,7 @@ class HostGroup:
         w_now = plant.engine_speed.copy()
         gear_now = plant.gear + 1
         if isinstance(plant, DrivelinePlant):
-            throttle, brake_cmd = self.llc.command(decision.a_des, decision.engaged, plant, m.grade)
+            throttle, brake_cmd = self.llc.command(decision.a_des, decision.engaged, plant, m.grade, dt)
             plant.advance(throttle, brake_cmd, m.grade, dt)
         else:
             u = self.llc.command(decision.a_des, decision.engaged, plant, m.grade)

@@ -178,7 +178,7 @@ def test_speed_limit_lookahead_reaches_the_limit_at_the_sign(plant):
 
 
 # ----------------------------------------------------------------------------- limits
-A_TOL = 0.03  # m/s^2, tolerance on the *achieved* acceleration of the driveline plant (see below)
+A_TOL = 0.02  # m/s^2, tolerance on the *achieved* acceleration of the driveline plant (see below)
 
 
 @st.composite
@@ -202,10 +202,12 @@ def test_limits_hold_for_random_lead_profiles(lead, plant, v_set):
     assert a_des.min() >= A_MIN - 1e-9 and a_des.max() <= A_MAX + 1e-9
     # achieved acceleration (v(t+dt) - v(t)) / dt.  Lag plant: a convex mix of a_des
     # values, so inside the band exactly.  Driveline: the LLC inverts the nominal model
-    # at the start of the step and holds the throttle for 0.1 s while the engine speed
-    # (and the map torque) moves; in first gear at full acceleration that feeds forward
-    # up to 0.017 m/s^2 too much (measured, 300 random profiles x 2 hosts, at the
-    # converter lock-up), i.e. 0.7 % of a_max.  A_TOL = 0.03 m/s^2 covers it.
+    # at the mid-step speed and holds the throttle for 0.1 s; the map is not linear in
+    # speed, so the mean acceleration can still differ from a_des by a little: measured
+    # at most 1.0e-5 m/s^2 above 2.45 over 60 random profiles x 2 hosts while driving,
+    # but 0.017 m/s^2 in the one step in which the torque converter locks up during a
+    # full-throttle launch from rest (the engine inertia couples and the engine leaves
+    # idle within the step).  A_TOL = 0.02 m/s^2 covers that step, 0.8 % of a_max.
     tol = A_TOL if plant == "driveline" else 1e-9
     assert h.a.min() >= A_MIN - tol and h.a.max() <= A_MAX + tol, (h.a.min(), h.a.max())
     assert (h.v >= 0).all()

@@ -59,3 +59,17 @@ def test_controller_md_table2_block_is_generated():
     # with_block round-trips and replaces only the block
     assert docgen.with_block(text, docgen.table2_md()) == text
     assert docgen.generated_block(docgen.with_block(text, "x")) == "x"
+
+
+def test_results_and_scenario_docs_hold_the_generated_blocks():
+    # docs/results.md lists exactly cosim.layout.COLUMNS, docs/scenarios.md exactly SCHEMA's keys
+    from cosim.layout import COLUMN_NAMES
+
+    for path, name, gen in docgen.blocks():
+        block = docgen.generated_block(path.read_text(encoding="utf-8"), name)
+        assert block == gen(), f"{path} is stale: run python -m cosim.docgen"
+    cols = docgen.generated_block(docgen.RESULTS_MD.read_text(encoding="utf-8"), "columns")
+    assert [ln.split("`")[1] for ln in cols.splitlines()[2:]] == list(COLUMN_NAMES)
+    keys = docgen.generated_block(docgen.SCENARIOS_MD.read_text(encoding="utf-8"), "keys")
+    for k in ("`scenario.duration`", "`hosts.set_speed`", "`cut_in[].leave_at`", "`variants.NAME.controller`"):
+        assert k in keys

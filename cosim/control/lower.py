@@ -33,10 +33,16 @@ class DrivelineLLC:
         self.band = float(band)  # m/s^2, hysteresis half-width around the coast-down boundary
         self.braking = np.zeros(n, dtype=bool)
 
-    def command(self, a_des, engaged, plant: DrivelinePlant, grade):
-        """(throttle 0..1, brake torque command N*m) for each host."""
+    def command(self, a_des, engaged, plant: DrivelinePlant, grade, dt: float = 0.0):
+        """(throttle 0..1, brake torque command N*m) for each host, held over the next dt seconds.
+
+        The model is inverted at the speed the car will have half-way through the step,
+        v + a_des dt / 2, so that the held throttle gives a_des on average over the step
+        (at the start-of-step speed a rising engine torque overshoots a_des slightly).
+        """
         p = self.p
-        v = plant.v
+        want = np.where(engaged, a_des, 0.0)
+        v = np.maximum(plant.v + 0.5 * dt * want, 0.0)
         nominal = np.zeros(v.shape, dtype=bool)
         R, r, _, w_e, coupled = kinematics(v, plant.gear, p, nominal)
         m_eff = effective_mass(R, r, coupled, p)
@@ -46,7 +52,6 @@ class DrivelineLLC:
         a_coast = (f_motoring - f_road) / m_eff
         a_coast = np.where(v <= 0.0, np.maximum(a_coast, 0.0), a_coast)
 
-        want = np.where(engaged, a_des, 0.0)
         braking = np.where(want < a_coast - self.band, True, np.where(want > a_coast + self.band, False, self.braking))
         braking &= engaged
         self.braking = braking

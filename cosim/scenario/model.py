@@ -377,7 +377,16 @@ def schema_markdown() -> str:
                     "dict": "table"}.get(k.kind, k.kind)
             if k.choices:
                 kind += ": " + ", ".join(f"`{c}`" for c in k.choices)
-            default = "required" if k.required else ("" if k.default in (None, [], {}) or k.sub else f"`{k.default}`")
+            if k.required:
+                default = "required"
+            elif k.default is None or k.default == [] or k.default == {} or k.sub:
+                default = ""
+            elif isinstance(k.default, bool):
+                default = f"`{str(k.default).lower()}`"
+            elif isinstance(k.default, str):
+                default = f'`"{k.default}"`'
+            else:
+                default = f"`{k.default}`"
             rows.append(f"| `{path}` | {kind} | {k.unit} | {default} | {k.doc} |")
             if k.sub:
                 walk(k.sub, f"{path}{'[].' if k.kind == 'tables' else '.'}")
