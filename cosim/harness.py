@@ -17,10 +17,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .control.edacc import Measurements
-from .control.modes import LABEL_ARRAY
 from .control.params import ControllerParams
 from .events import HostEvent, HostFlags
-from .hosts import HostGroup, HostStep, check_steps
+from .hosts import HostGroup, check_steps, host_columns
 from .layout import COLUMN_NAMES
 from .profiles import Piecewise, Profile
 from .vehicle.params import VehicleParams, paper_car
@@ -56,24 +55,6 @@ def limits_along_scalar(x: float, zones: tuple[Zone, ...], base: float) -> float
         if z.start <= x < z.end:
             lim = z.speed
     return lim
-
-
-def host_columns(hs: HostStep, controller: str) -> dict[str, np.ndarray]:
-    """The host-only log columns of one step."""
-    d = hs.decision
-    n = d.mode.size
-    return {
-        "controller": np.full(n, controller, dtype=object),
-        "state": np.asarray(LABEL_ARRAY, dtype=object)[d.mode],
-        "a_des": d.a_des,
-        "throttle": hs.throttle,
-        "brake_torque": hs.brake_torque,
-        "engine_speed": hs.engine_speed,
-        "gear": hs.gear,
-        "d_des": d.d_des,
-        "d_min": d.d_min,
-        "d_max": d.d_max,
-    }
 
 
 @dataclass

@@ -18,6 +18,7 @@ import numpy as np
 
 from .control.edacc import EDACC, Decision, Measurements
 from .control.lower import DrivelineLLC, LagLLC
+from .control.modes import LABEL_ARRAY
 from .control.params import ControllerParams
 from .vehicle.driveline import DrivelinePlant, LagPlant
 from .vehicle.params import VehicleParams
@@ -83,3 +84,21 @@ class HostGroup:
             plant.advance(u, m.grade, dt)
             throttle = np.full(self.n, np.nan)
         return HostStep(decision, throttle, brake_now, w_now, gear_now, plant.v.copy())
+
+
+def host_columns(hs: HostStep, controller: str) -> dict[str, np.ndarray]:
+    """The host-only log columns of one step."""
+    d = hs.decision
+    n = d.mode.size
+    return {
+        "controller": np.full(n, controller, dtype=object),
+        "state": np.asarray(LABEL_ARRAY, dtype=object)[d.mode],
+        "a_des": d.a_des,
+        "throttle": hs.throttle,
+        "brake_torque": hs.brake_torque,
+        "engine_speed": hs.engine_speed,
+        "gear": hs.gear,
+        "d_des": d.d_des,
+        "d_min": d.d_min,
+        "d_max": d.d_max,
+    }

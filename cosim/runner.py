@@ -31,6 +31,7 @@ from typing import Sequence
 from . import __version__
 from .scenario.model import Scenario, resolved_toml
 
+
 def run_variant_to_parquet(sc: Scenario, variant: str, part_dir: str, gui: bool = False, q=None) -> dict:
     """Run one variant in this process and stream its log to part_dir/log.parquet.  Returns its result.
 
@@ -94,7 +95,12 @@ class Progress:
 def run_scenario(sc: Scenario, out_dir: Path, *, variants: Sequence[str] | None = None,
                  formats: Sequence[str] = ("parquet",), plot: bool = True, quiet: bool = False,
                  gui: bool = False, jobs: int | None = None) -> dict:
-    from .results.writer import LogWriter, read_log, write_json_atomic, write_text_atomic
+    from .results.writer import (
+        LogWriter,
+        read_log,
+        write_json_atomic,
+        write_text_atomic,
+    )
 
     names = list(variants) if variants else [v.name for v in sc.variants]
     resolved = resolved_toml(sc)  # before anything runs: a scenario that cannot be written back fails early
@@ -159,34 +165,31 @@ def run_scenario(sc: Scenario, out_dir: Path, *, variants: Sequence[str] | None 
     try:
         # --- merge the parts into one log ---------------------------------------------------
         complete = (not interrupted) and all(r.get("complete") for r in results.values()) and len(results) == len(names)
+        import pandas as pd
         import pyarrow.parquet as pq
+
+        from .layout import COLUMN_NAMES
+        from .results.summary import variant_summary
 
         dt_log = sc.step * sc.log_every
         per_variant = {}
         with LogWriter(out_dir, formats=formats) as w:
             for v in names:
                 part = parts_root / v / "log.parquet"
-                if not part.exists():
-                    continue
-                pf = pq.ParquetFile(part)
-                for i in range(pf.num_row_groups):
-                    w.append(pf.read_row_group(i).to_pandas())
+                r = results.get(v, {})
+                dv = pq.read_table(part).to_pandas() if part.exists() else None
+                if dv is not None:
+                    w.append(dv)
+                per_variant[v] = variant_summary(dv if dv is not None else pd.DataFrame(columns=COLUMN_NAMES),
+                                                 dt_log, r.get("collisions", []), r.get("teleports", 0),
+                                                 r.get("overrides", 0))
+                per_variant[v]["complete"] = bool(r.get("complete"))
+                per_variant[v]["controller"] = sc.variant(v).controller
                 add = parts_root / v / "cosim.add.xml"
                 if add.exists():
                     (out_dir / "sumo" / v).mkdir(parents=True, exist_ok=True)
                     os.replace(add, out_dir / "sumo" / v / "cosim.add.xml")
             w_paths = w.close(complete=complete)
-
-        from .results.summary import variant_summary
-
-        df = read_log(out_dir)
-        for v in names:
-            r = results.get(v, {})
-            dv = df[df["variant"] == v]
-            per_variant[v] = variant_summary(dv, dt_log, r.get("collisions", []), r.get("teleports", 0),
-                                             r.get("overrides", 0))
-            per_variant[v]["complete"] = bool(r.get("complete"))
-            per_variant[v]["controller"] = sc.variant(v).controller
         sumo_version = next((r.get("sumo_version") for r in results.values() if r.get("sumo_version")), "")
         summary = {
             "complete": complete,
@@ -204,6 +207,7 @@ def run_scenario(sc: Scenario, out_dir: Path, *, variants: Sequence[str] | None 
             "files": [p.name for p in w_paths],
         }
         write_text_atomic(out_dir / "scenario.toml", resolved)
+        df = read_log(out_dir) if plot else None
         if plot and len(df):
             from .results.plots import plot_all
 

@@ -30,6 +30,9 @@ from .fsm import Predicates, StateMachine
 from .modes import SPEED_CONTROL, Mode
 from .params import ControllerParams
 
+# lookup by mode value: is the mode a speed-control mode (PI law)?
+_IS_SPEED_MODE = np.array([Mode(i) in SPEED_CONTROL for i in range(len(Mode))])
+
 
 @dataclass
 class Measurements:
@@ -154,7 +157,7 @@ class EDACC:
         mode = self.fsm.mode
 
         # --- cruise PI with prefiltered reference --------------------------------------
-        fresh = ~np.isin(was, list(SPEED_CONTROL)) | np.isnan(self.v_ref_f)
+        fresh = ~_IS_SPEED_MODE[was] | np.isnan(self.v_ref_f)
         r_f = np.where(fresh, v, self.v_ref_f)
         r_f = v_ref + (r_f - v_ref) * (np.exp(-dt / self._tf) if self._tf > 0 else 0.0)
         # The look-ahead profile is a planned deceleration already: through the prefilter
@@ -216,7 +219,7 @@ class EDACC:
             a = np.where(limited, np.clip(a, prev - lim, prev + lim), a)
 
         # --- anti-windup: integrate only while the PI is the law that acts ----------------
-        speed_mode = np.isin(mode, list(SPEED_CONTROL))
+        speed_mode = _IS_SPEED_MODE[mode]
         pi_acts = speed_mode & (a_cruise <= a_gap)
         sat_hi = a_cruise >= p.a_max
         sat_lo = a_cruise <= p.a_min

@@ -23,7 +23,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..vehicle.driveline import DrivelinePlant, LagPlant, effective_mass, kinematics, resistance, tractive_force
+from ..vehicle.driveline import (
+    DrivelinePlant,
+    LagPlant,
+    effective_mass,
+    kinematics,
+    resistance,
+    tractive_force,
+)
 from ..vehicle.params import VehicleParams
 
 

@@ -216,7 +216,7 @@ def plot_speed(df: pd.DataFrame, path: Path, title: str) -> Path:
                     label="speed limit", zorder=1)
 
         leads = dv[dv["role"] == "lead"]
-        for i, (vid, g) in enumerate(leads.groupby("vehicle", sort=False)):
+        for vid, g in leads.groupby("vehicle", sort=False):
             g = g.sort_values("t", kind="stable")
             label = "lead" if leads["vehicle"].nunique() == 1 else f"lead {vid}"
             ax.plot(_f(g, "t"), _f(g, "v") * MS_TO_KMH, color="black", linestyle=":", linewidth=1.4,

@@ -28,8 +28,7 @@ import numpy as np
 
 from ..control.edacc import Measurements
 from ..events import HostFlags
-from ..harness import host_columns
-from ..hosts import HostGroup
+from ..hosts import HostGroup, host_columns
 from ..scenario.model import Scenario, Variant
 from ..vehicle.params import preset
 from . import additional as addl
@@ -162,11 +161,12 @@ class CoSimulation:
         if sc.signs:
             t_ins = sc.hosts["depart"] + sc.step
             edges = {}
-            for i, s in enumerate(sc.signs):
+            for s in sc.signs:
                 for e in (s.edges or self.route):
                     edges.setdefault(e, []).append((s.at + t_ins, s.speed))
+            lane_counts = self._lane_counts(tuple(edges))
             for e, steps in edges.items():
-                lanes = tuple(f"{e}_{k}" for k in range(self._lanes_of(e)))
+                lanes = tuple(f"{e}_{k}" for k in range(lane_counts[e]))
                 vss.append(addl.VSS(f"vss_{e}", lanes, tuple(steps)))
         p = self.var.params
         xml = addl.additional_xml(
@@ -178,13 +178,14 @@ class CoSimulation:
         path.write_text(xml, encoding="utf-8")
         return path
 
-    def _lanes_of(self, edge: str) -> int:
+    def _lane_counts(self, edges: tuple[str, ...]) -> dict[str, int]:
         import sumolib
 
         net = sumolib.net.readNet(str(self.net.net_file))
-        if not net.hasEdge(edge):
-            raise BridgeError(f"speed_sign: edge {edge!r} is not in network {self.sc.network}")
-        return net.getEdge(edge).getLaneNumber()
+        for e in edges:
+            if not net.hasEdge(e):
+                raise BridgeError(f"speed_sign: edge {e!r} is not in network {self.sc.network}")
+        return {e: net.getEdge(e).getLaneNumber() for e in edges}
 
     def _place(self, api, dist: float) -> tuple[int, float]:
         """Route distance -> (edge index on the main route, position on that edge)."""
@@ -217,8 +218,11 @@ class CoSimulation:
         ctrl = self.var.params
         gap = h["gap"] if h["gap"] is not None else ctrl.standstill_gap + ctrl.time_headway * v0
         L = self.vehicle.length
-        pos = [h["depart_pos"] + (self.n - 1 - i) * (L + gap) for i in range(self.n)]
+        # route distance of each host's front at insertion: host 0 first, the last at depart_pos
+        self.depart_dist = [h["depart_pos"] + (self.n - 1 - i) * (L + gap) for i in range(self.n)]
+        pos = self.depart_dist
         lane = h["lane"]
+        self._ids: set[str] = set()
         htype = addl.SUMO_ACC_TYPE if self.native else addl.HOST_TYPE
         for vid, p in zip(self.host_ids, pos):
             self._add(api, vid, htype, p, lane, v0)
@@ -301,7 +305,7 @@ class CoSimulation:
         self._gps_cache: dict[str, tuple] = {}
         self._detect_neighbors = sc.sumo.get("neighbor_radar", True)
         self.insert(api)
-        dt, n = self.dt, self.n
+        dt = self.dt
         rng = self.var.params.radar_range
         sign_steps = {int(round(s.at / dt)) for s in sc.signs}
         cut_state = [dict(added=False, cut=False, left=False) for _ in sc.cut_ins]
@@ -313,12 +317,12 @@ class CoSimulation:
         try:
             for k in range(self.n_steps + 1):
                 t = k * dt
-                ids_now = set(api.vehicle.getIDList())
+                ids_list = api.vehicle.getIDList()
+                ids_now = set(ids_list)
                 missing = [v for v in self.host_ids if v not in ids_now]
                 if missing:
                     raise BridgeError(f"{missing[0]} left the network at t={t:g} s: the route is too short "
                                       f"for {sc.duration:g} s (network {sc.network}, {self.net.length:.0f} m)")
-                speeds = {}
                 # --- fill in the previous rows' acceleration now that v(t) is known
                 if prev is not None:
                     v_now = np.array([api.vehicle.getSpeed(v) if v in ids_now else np.nan for v in prev["vehicle"]])
@@ -327,7 +331,6 @@ class CoSimulation:
                     prev["a"] = a
                     prev["jerk"] = (a - prev_a) / dt
                     last_a = {v: x for v, x in zip(prev["vehicle"], a)}
-                    speeds = dict(zip(prev["vehicle"], v_now))
                     if (k - 1) % sc.log_every == 0:
                         writer.append(prev)
                     prev = None
@@ -336,8 +339,9 @@ class CoSimulation:
                 if k in sign_steps:
                     self._gps_cache.clear()
                 self.flags.update(t)
+                self._ids = ids_now
                 self._cut_ins(api, t, cut_state)
-                rows = self._sense_and_act(api, k, t, rng, commanded, res)
+                rows = self._sense_and_act(api, k, t, rng, commanded, res, ids_list)
                 commanded = rows.pop("_commanded")
                 prev = rows
                 # collisions and teleports of this step happen in simulationStep
@@ -371,7 +375,7 @@ class CoSimulation:
             vid = f"cut_in{i}"
             if not st["added"] and t >= c.at - c.lead_time - eps:
                 host = self.host_ids[c.host]
-                x_host = h["depart_pos"] + api.vehicle.getDistance(host) + self._depart_offset(c.host)
+                x_host = self.depart_dist[c.host] + api.vehicle.getDistance(host)
                 v_host = api.vehicle.getSpeed(host)
                 x_front = x_host + c.gap + c.length + (v_host - c.speed) * (c.at - t)
                 self._add(api, vid, addl.CUTIN_TYPE, x_front, c.from_lane, c.speed)
@@ -395,17 +399,10 @@ class CoSimulation:
                     api.vehicle.changeLane(vid, c.from_lane, 1e6)
                     st["left"] = True
 
-    def _depart_offset(self, i: int) -> float:
-        h = self.sc.hosts
-        ctrl = self.var.params
-        gap = h["gap"] if h["gap"] is not None else ctrl.standstill_gap + ctrl.time_headway * h["speed"]
-        return (self.n - 1 - i) * (self.vehicle.length + gap)
-
-    def _sense_and_act(self, api, k: int, t: float, rng: float, commanded, res: VariantResult) -> dict:
+    def _sense_and_act(self, api, k: int, t: float, rng: float, commanded, res: VariantResult,
+                       ids_all) -> dict:
         sc, n, dt = self.sc, self.n, self.dt
         V = api.vehicle
-        ids_all = V.getIDList()
-        self._ids = set(ids_all)
         hv = np.array([V.getSpeed(v) for v in self.host_ids])
         override = np.zeros(n, dtype=bool)
         if commanded is not None:
