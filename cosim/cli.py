@@ -23,14 +23,22 @@ def _load(path: str):
     from .scenario.model import load
     from .sumo.networks import NetworkError, SpeedZone, network
 
+    from .scenario.schema import ScenarioError
+
     sc = load(path)
     try:  # the network must exist and the zones must fit its route
-        network(sc.network, tuple(SpeedZone(z.start, z.end, z.speed) for z in sc.zones))
+        net = network(sc.network, tuple(SpeedZone(z.start, z.end, z.speed) for z in sc.zones))
     except NetworkError as e:
-        from .scenario.schema import ScenarioError
-
         key = "speed_zone" if sc.zones and "zone" in str(e) else "scenario.network"
         raise ScenarioError(path, key, str(e)) from None
+    if any(s.edges for s in sc.signs):  # speed signs must name edges of that network
+        import sumolib
+
+        known = {e.getID() for e in sumolib.net.readNet(str(net.net_file)).getEdges()}
+        for i, s in enumerate(sc.signs):
+            bad = [e for e in s.edges if e not in known]
+            if bad:
+                raise ScenarioError(path, f"speed_sign[{i}].edges", f"{bad[0]!r} is not an edge of {sc.network}")
     return sc
 
 

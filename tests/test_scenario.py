@@ -110,3 +110,9 @@ def test_cli_unknown_variant(tmp_path):
     p = subprocess.run([sys.executable, "-m", "cosim", "run", str(f), "--variant", "nope", "--out",
                         str(tmp_path / "o")], capture_output=True, text=True)
     assert p.returncode == 2 and "--variant nope" in p.stderr and not (tmp_path / "o").exists()
+
+
+def test_cli_speed_sign_on_unknown_edge(tmp_path):
+    f = write(tmp_path, GOOD + "\n[[speed_sign]]\nat = 1.0\nspeed_kmh = 50\nedges = ['nope']\n")
+    p = subprocess.run([sys.executable, "-m", "cosim", "validate", str(f)], capture_output=True, text=True)
+    assert p.returncode == 2 and "speed_sign[0].edges" in p.stderr and "'nope'" in p.stderr
