@@ -21,13 +21,12 @@ def _err(msg: str) -> int:
 
 def _load(path: str):
     from .scenario.model import load
-    from .sumo.networks import NetworkError, SpeedZone, network
-
     from .scenario.schema import ScenarioError
+    from .sumo.networks import NetworkError, network
 
     sc = load(path)
     try:  # the network must exist and the zones must fit its route
-        net = network(sc.network, tuple(SpeedZone(z.start, z.end, z.speed) for z in sc.zones))
+        net = network(sc.network, sc.zones)
     except NetworkError as e:
         key = "speed_zone" if sc.zones and "zone" in str(e) else "scenario.network"
         raise ScenarioError(path, key, str(e)) from None

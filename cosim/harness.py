@@ -22,14 +22,10 @@ from .events import HostEvent, HostFlags
 from .hosts import HostGroup, check_steps, host_columns
 from .layout import COLUMN_NAMES
 from .profiles import Piecewise, Profile
+from .sumo.networks import SpeedZone
 from .vehicle.params import VehicleParams, paper_car
 
-
-@dataclass(frozen=True)
-class Zone:
-    start: float  # m, position along the lane
-    end: float  # m
-    speed: float  # m/s
+Zone = SpeedZone  # start, end (m along the lane), speed (m/s): the zone type scenarios and networks use
 
 
 def limits_along(x: np.ndarray, zones: tuple[Zone, ...], base: float):

@@ -14,8 +14,17 @@ from scipy.optimize import brentq
 
 from cosim.control.lower import DrivelineLLC
 from cosim.vehicle.driveline import (
-    BRAKE_RELEASED, DrivelineParams, DrivelinePlant, LagPlant, acceleration, coast_acceleration, kinematics,
-    max_brake_torque, resistance, rhs, wheel_radius,
+    BRAKE_RELEASED,
+    DrivelineParams,
+    DrivelinePlant,
+    LagPlant,
+    acceleration,
+    coast_acceleration,
+    kinematics,
+    max_brake_torque,
+    resistance,
+    rhs,
+    wheel_radius,
 )
 from cosim.vehicle.params import Gearbox, paper_car, phem_eu4_gasoline, single_gear
 

@@ -17,7 +17,12 @@ from hypothesis import strategies as st
 
 from cosim import layout
 from cosim.results import plots, summary, writer
-from cosim.results.writer import LogWriter, read_log, write_json_atomic, write_text_atomic
+from cosim.results.writer import (
+    LogWriter,
+    read_log,
+    write_json_atomic,
+    write_text_atomic,
+)
 
 DT = 0.1
 EXPECTED_DTYPES = {layout.STR: "str", layout.INT: "int32", layout.FLOAT: "float64", layout.BOOL: "bool"}

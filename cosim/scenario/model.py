@@ -21,6 +21,7 @@ from ..events import KINDS as EVENT_KINDS
 from ..events import HostEvent
 from ..hosts import PLANTS, check_steps
 from ..profiles import Phase, Piecewise
+from ..sumo.networks import NetworkError, SpeedZone
 from ..vehicle.params import PRESETS
 from .schema import Key, ScenarioError, Validator, non_negative, positive
 
@@ -151,13 +152,6 @@ class CutIn:
 
 
 @dataclass(frozen=True)
-class Zone:
-    start: float
-    end: float
-    speed: float
-
-
-@dataclass(frozen=True)
 class Sign:
     at: float
     speed: float
@@ -187,7 +181,7 @@ class Scenario:
     hosts: dict[str, Any]
     lead: Lead | None
     cut_ins: tuple[CutIn, ...]
-    zones: tuple[Zone, ...]
+    zones: tuple[SpeedZone, ...]
     signs: tuple[Sign, ...]
     events: tuple[HostEvent, ...]
     route_files: tuple[Path, ...]
@@ -251,9 +245,10 @@ def from_dict(doc: dict[str, Any], path: Path) -> Scenario:
 
     zones = []
     for i, z in enumerate(d["speed_zone"]):
-        if z["end"] <= z["start"]:
-            val.fail(f"speed_zone[{i}].end", "must be after start")
-        zones.append(Zone(z["start"], z["end"], z["speed"]))
+        try:
+            zones.append(SpeedZone(z["start"], z["end"], z["speed"]))
+        except NetworkError as e:
+            val.fail(f"speed_zone[{i}]", str(e))
     zs = sorted(zones, key=lambda z: z.start)
     for a, b in zip(zs, zs[1:]):
         if b.start < a.end:

@@ -32,7 +32,7 @@ from ..hosts import HostGroup, host_columns
 from ..scenario.model import Scenario, Variant
 from ..vehicle.params import preset
 from . import additional as addl
-from .networks import NetworkInfo, SpeedZone, network, sumo_home
+from .networks import NetworkInfo, network, sumo_home
 
 
 class BridgeError(RuntimeError):
@@ -139,8 +139,7 @@ class CoSimulation:
         self.sc = sc
         self.var = variant
         self.work_dir = Path(work_dir)
-        zones = tuple(SpeedZone(z.start, z.end, z.speed) for z in sc.zones)
-        self.net = network(sc.network, zones)
+        self.net = network(sc.network, sc.zones)
         self.route = self.net.main_route
         h = sc.hosts
         self.n = h["count"]

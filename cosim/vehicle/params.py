@@ -20,7 +20,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ..units import G, kmh, rpm
+from ..units import G, rpm
 from .engine import EngineMap, build_map
 
 AIR_DENSITY = 1.225  # kg/m^3, ISA sea level, 15 degC (ISO 2533)
@@ -251,5 +251,5 @@ def launch_speed(p: VehicleParams) -> float:
 
 __all__ = [
     "FlatTyre", "Gearbox", "VehicleParams", "frontal_area_wong", "launch_speed", "paper_car",
-    "phem_eu4_gasoline", "preset", "PRESETS", "single_gear", "kmh",
+    "phem_eu4_gasoline", "preset", "PRESETS", "single_gear",
 ]
