@@ -166,8 +166,10 @@ def test_flickering_radar_is_caught_a_single_loss_is_not():
 def test_limit_not_legal_is_caught_at_once_legal_ones_pass():
     assert legal_limit(np.array([np.inf, 50 * KMH, 13.89, 130 * KMH, 55 * 0.44704])).all()
     assert not legal_limit(np.array([73 * KMH, 250 * KMH, 0.0])).any()
-    # the default, loose check: any limit of 5-150 km/h
-    assert legal_limit(np.array([np.inf, 18 * KMH, 73 * KMH, 150 * KMH]), strict=False).all()
+    # the default, loose check: any limit of 5-200 km/h, the 160 km/h of SUMO's Bremen motorway
+    # (44.44 m/s in tools/game/highway/highway.net.xml) among them; not 250 km/h
+    assert legal_limit(np.array([np.inf, 18 * KMH, 73 * KMH, 150 * KMH, 44.44, 200 * KMH]), strict=False).all()
+    assert not legal_limit(np.array([250 * KMH, 201 * KMH, 4 * KMH]), strict=False).any()
     assert not legal_limit(np.array([250 * KMH, 0.0, 2 * KMH]), strict=False).any()
     strict = dataclasses.replace(NOISY, check_limit_legal=True)
     vl, vh, gap = steady()
@@ -258,3 +260,20 @@ def test_no_takeover_without_a_fault_or_when_disabled():
     for k in range(1, 50):
         off.update(k * DT, np.array([True]), np.array([False]))
     assert not off.human.any()
+
+
+@pytest.mark.parametrize("game", ["highway/highway.net.xml", "A10KW/osm.net.xml"])
+def test_every_limit_of_the_shipped_osm_networks_is_plausible(game):
+    """The limit-value check must not fault on a real map: every lane speed of the OSM networks in
+    the eclipse-sumo wheel (tools/game) passes it.  (With the earlier bound of 150 km/h, the Bremen
+    motorway's 160 km/h lanes put every EDACC host of bremen_merge into Fault at t = 0.)"""
+    import re
+
+    from cosim.road import sumo_home
+
+    net = sumo_home() / "tools" / "game" / game
+    speeds = np.array(sorted({float(s) for s in re.findall(r'<lane [^>]*speed="([0-9.]+)"', net.read_text())}))
+    assert speeds.size
+    if "highway" in game:  # the case the test is for: the 160 km/h lanes
+        assert speeds.max() * 3.6 > 159
+    assert legal_limit(speeds, strict=False).all(), speeds[~legal_limit(speeds, strict=False)] * 3.6

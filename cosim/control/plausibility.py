@@ -19,7 +19,7 @@ Checks, per host and step (thresholds are ControllerParams fields, SI):
   than CHECK_MOVING;
 * dropouts: the tracked target lost (a finite gap, then none) `check_losses` times within about
   CHECK_LOSS_TAU (a leaky count): a flickering radar (one loss is a cut-out);
-* speed limit: a finite map limit outside the plausible range of legal limits, 5-150 km/h
+* speed limit: a finite map limit outside the plausible range of map limits, 5-200 km/h
   (LIMIT_MIN, LIMIT_MAX); with `check_limit_legal`, also one that is not a legal value (a multiple
   of 5 km/h or of 5 mph, within LIMIT_TOLERANCE); or (when `check_limit_jump` is set) a change of
   the limit by more than `check_limit_jump` (m/s) to a value the map's look-ahead did not announce.
@@ -50,9 +50,15 @@ KMH = 1 / 3.6  # m/s
 MPH = 0.44704  # m/s
 ANNOUNCED_TOLERANCE = 0.1  # m/s, a new limit equal to the announced next limit within this is expected
 
-LIMIT_MIN, LIMIT_MAX = 5 * KMH, 150 * KMH  # m/s, the range of legal limits (signs of 5 to 150 km/h)
-# legal limits: 5..150 km/h in steps of 5, and 5..85 mph in steps of 5 (US/UK maps)
-_LEGAL = np.concatenate([np.arange(5, 151, 5) * KMH, np.arange(5, 86, 5) * MPH])
+# m/s, the range of plausible map limits: 5 to 200 km/h.  Road maps hold more than the signs of
+# 5-130 km/h: the Bremen motorway shipped with SUMO (tools/game/highway) has 140 and 160 km/h
+# edges (38.88 and 44.44 m/s, OSM imports of unlimited German Autobahn sections), and a check that
+# faults on a real map's value disengages every host at t = 0 (seen on scenarios/bremen_merge.toml
+# with the earlier bound of 150 km/h).  200 km/h still rejects the wrong values the check is for
+# (e.g. 250 km/h, or a limit read in km/h as m/s).
+LIMIT_MIN, LIMIT_MAX = 5 * KMH, 200 * KMH
+# legal limits: 5..200 km/h in steps of 5, and 5..85 mph in steps of 5 (US/UK maps)
+_LEGAL = np.concatenate([np.arange(5, 201, 5) * KMH, np.arange(5, 86, 5) * MPH])
 
 
 def legal_limit(v_limit: np.ndarray, strict: bool = True) -> np.ndarray:
