@@ -38,54 +38,6 @@ CHECK_RECORD = np.dtype([
 ], align=True)
 
 
-@njit(cache=False)  # compiled into plausibility_step
-def check_host(r, dt, decay_drift, decay_loss, legal, i, s_gap, s_vl, s_v, s_drift, s_still, s_still_t, s_losses, s_limit, s_next,
-               v, gap, vl, new_target, v_limit, next_limit, out):
-    """Plausibility.detect for host i: writes out[:, i] and advances the host's state."""
-    for c in range(out.shape[0]):
-        out[c, i] = False
-    if r.radar:
-        has = math.isfinite(gap[i])
-        same = has and math.isfinite(s_gap[i]) and not new_target[i]
-        pred = s_gap[i] + 0.5 * ((s_vl[i] - s_v[i]) + (vl[i] - v[i])) * dt
-        e = gap[i] - pred if same else 0.0
-        out[RANGE_JUMP, i] = same and abs(e) > r.range_jump
-        s_drift[i] = decay_drift * s_drift[i] + e if same else 0.0
-        out[RATE_DRIFT, i] = abs(s_drift[i]) > r.rate_drift
-        ident = same and gap[i] == s_gap[i] and vl[i] == s_vl[i]
-        s_still[i] = s_still[i] + abs(vl[i] - v[i]) * dt if ident else 0.0
-        s_still_t[i] = s_still_t[i] + dt if (ident and v[i] > r.moving) else 0.0
-        stuck = s_still[i] > r.stuck_motion
-        if r.has_stuck_time:
-            stuck = stuck or s_still_t[i] >= r.stuck_time
-        out[STUCK, i] = stuck
-        lost = math.isfinite(s_gap[i]) and not has
-        s_losses[i] = decay_loss * s_losses[i] + (1.0 if lost else 0.0)
-        out[DROPOUTS, i] = s_losses[i] > r.losses
-        s_gap[i] = gap[i] if has else np.inf
-        s_vl[i] = vl[i] if has else np.nan
-        s_v[i] = v[i]
-    if r.limits:
-        lim = v_limit[i]
-        if math.isinf(lim):
-            ok = True
-        elif r.strict:
-            ok = False
-            for k in range(legal.size):
-                if abs(lim - legal[k]) <= r.limit_tol:
-                    ok = True
-        else:
-            ok = lim >= r.limit_lo and lim <= r.limit_hi
-        out[LIMIT_VALUE, i] = not ok
-        d = abs(lim - s_limit[i])
-        changed = math.isfinite(s_limit[i]) and math.isfinite(lim) and d > 1e-6
-        announced = abs(lim - s_next[i]) <= r.announced_tol
-        if r.has_limit_jump:
-            out[LIMIT_JUMP, i] = changed and not announced and d > r.limit_jump
-        s_limit[i] = lim
-        s_next[i] = next_limit[i]
-
-
 @njit
 def plausibility_step(rec, dt, decay_drift, decay_loss, legal, latch, s_gap, s_vl, s_v, s_drift, s_still, s_still_t, s_losses, s_limit,
                       s_next, set_prev, latched, failed, v, gap, vl, new_target, v_limit, next_limit, set_, out):
@@ -109,8 +61,51 @@ def plausibility_step(rec, dt, decay_drift, decay_loss, legal, latch, s_gap, s_v
                 s_losses[i] = 0.0
                 s_limit[i] = np.nan
                 s_next[i] = np.nan
-        check_host(r, dt, decay_drift, decay_loss, legal, i, s_gap, s_vl, s_v, s_drift, s_still, s_still_t, s_losses, s_limit, s_next,
-                   v, gap, vl, new_target, v_limit, next_limit, out)
+        # --- Plausibility.detect for host i: out[:, i] and the host's state (written into this loop, not
+        # a helper called per host: numba counts references of a helper's array arguments at every call,
+        # about 0.17 us per host and step, even inlined)
+        for c in range(out.shape[0]):
+            out[c, i] = False
+        if r.radar:
+            has = math.isfinite(gap[i])
+            same = has and math.isfinite(s_gap[i]) and not new_target[i]
+            pred = s_gap[i] + 0.5 * ((s_vl[i] - s_v[i]) + (vl[i] - v[i])) * dt
+            e = gap[i] - pred if same else 0.0
+            out[RANGE_JUMP, i] = same and abs(e) > r.range_jump
+            s_drift[i] = decay_drift * s_drift[i] + e if same else 0.0
+            out[RATE_DRIFT, i] = abs(s_drift[i]) > r.rate_drift
+            ident = same and gap[i] == s_gap[i] and vl[i] == s_vl[i]
+            s_still[i] = s_still[i] + abs(vl[i] - v[i]) * dt if ident else 0.0
+            s_still_t[i] = s_still_t[i] + dt if (ident and v[i] > r.moving) else 0.0
+            stuck = s_still[i] > r.stuck_motion
+            if r.has_stuck_time:
+                stuck = stuck or s_still_t[i] >= r.stuck_time
+            out[STUCK, i] = stuck
+            lost = math.isfinite(s_gap[i]) and not has
+            s_losses[i] = decay_loss * s_losses[i] + (1.0 if lost else 0.0)
+            out[DROPOUTS, i] = s_losses[i] > r.losses
+            s_gap[i] = gap[i] if has else np.inf
+            s_vl[i] = vl[i] if has else np.nan
+            s_v[i] = v[i]
+        if r.limits:
+            lim = v_limit[i]
+            if math.isinf(lim):
+                ok = True
+            elif r.strict:
+                ok = False
+                for k in range(legal.size):
+                    if abs(lim - legal[k]) <= r.limit_tol:
+                        ok = True
+            else:
+                ok = lim >= r.limit_lo and lim <= r.limit_hi
+            out[LIMIT_VALUE, i] = not ok
+            d = abs(lim - s_limit[i])
+            changed = math.isfinite(s_limit[i]) and math.isfinite(lim) and d > 1e-6
+            announced = abs(lim - s_next[i]) <= r.announced_tol
+            if r.has_limit_jump:
+                out[LIMIT_JUMP, i] = changed and not announced and d > r.limit_jump
+            s_limit[i] = lim
+            s_next[i] = next_limit[i]
         if latch:
             if not latched[i]:
                 new = False

@@ -33,21 +33,23 @@ NUMBA_AVAILABLE = not NUMBA_DISABLED and importlib.util.find_spec("numba") is no
 COMPILED_DEFAULT = NUMBA_AVAILABLE  # what `compiled=None` means
 
 
-def njit(fn=None, *, cache: bool = True):
+def njit(fn=None, *, cache: bool = True, inline: str = "never"):
     """numba.njit where numba is available (no fastmath: results stay bit-comparable), else `fn` itself.
 
     `cache=False` for helpers of another module's kernels (see `source_salt`): they are
-    compiled into their (cached) callers."""
+    compiled into their (cached) callers.  `inline="always"`: numba inlines the helper into its
+    callers' IR (for a per-host helper with array arguments: a real call increments and
+    decrements the reference count of every array argument, atomically, at every call)."""
     if fn is None:
-        return lambda f: njit(f, cache=cache)
+        return lambda f: njit(f, cache=cache, inline=inline)
     if not NUMBA_AVAILABLE:
         return fn
     import numba
 
     try:
-        return numba.njit(cache=cache, error_model="numpy")(fn)
+        return numba.njit(cache=cache, error_model="numpy", inline=inline)(fn)
     except RuntimeError:  # no writable cache folder (read-only install, no home): compile in every process
-        return numba.njit(cache=False, error_model="numpy")(fn)
+        return numba.njit(cache=False, error_model="numpy", inline=inline)(fn)
 
 
 def use_compiled(compiled: bool | None) -> bool:
