@@ -246,7 +246,7 @@ def resistance(P, v, grade, flat):
     return P.c_ad * v * v + cr * P.mass * P.g * c + P.mass * P.g * s
 
 
-@njit
+@njit(inline="always")
 def _accel(v, tb, te, lagged, ew, etq, i, g, inv_rr, r, m_c, m_u, f_const, idle, eta, c_ad, dw, uniform):
     """The `accel` closure of DrivelinePlant.advance for one host: (dv/dt m/s^2, map torque N*m,
     engine speed rad/s) at (v, tb), the engine at `te` if `lagged`, else at the map.
