@@ -34,6 +34,7 @@ import numpy as np
 from .control.base import Actuation, Controller, Plant
 from .control.cacc import CACC, CACCParams
 from .control.edacc import EDACC, Decision, Measurements
+from .control.fused import fuse
 from .control.params import ControllerParams
 from .control.plants import PLANTS, make_plant
 from .timing import check_steps  # noqa: F401  (re-exported: cosim.scenario.model imports it from here)
@@ -105,6 +106,9 @@ class HostGroup:
         self.label = label  # the log's `controller` column
         self.n = plant.n
         self.v_set = np.full(self.n, float(set_speed))  # m/s, the drivers' set speed
+        # one compiled call per step where the controller and plant kernels compose (an EDACC on
+        # either plant, compiled path: cosim.control.fused), else the two calls below
+        self._fused = fuse(controller, plant)
 
     @classmethod
     def build(cls, vehicle: VehicleParams, params: ControllerParams, v0, *, plant: str = "driveline",
@@ -120,10 +124,12 @@ class HostGroup:
         return self.plant.v
 
     def step(self, m: Measurements, dt: float) -> HostStep:
+        f = self._fused
+        if f is not None and f.controller is self.controller and f.plant is self.plant:  # (not replaced since)
+            return HostStep(*f.step(m, dt))
         decision = self.controller.step(m, dt)
         act = self.plant.actuate(decision.a_des, decision.engaged, m.grade, m.flat, dt)
         return HostStep(decision, act)
-
 
     def engage(self) -> None:
         """Start engaged (cosim.control.edacc.EDACC.engage): in Cruise or Trail from the first step."""
