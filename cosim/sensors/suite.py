@@ -17,6 +17,13 @@ and `new_target` set (the radar's track is a new object this step).  The world's
 Random draws come from one Generator seeded from the scenario seed with its own spawn key,
 drawn every step for the nominal radar's noise and at the steps where a noise or dropout fault
 is active: the same seed gives the same run.
+
+Two paths give the same readings (tests/test_sensor_kernel.py): the numpy code here (the
+reference, and the fallback without numba) and the numba kernel of steps 1-5
+(cosim/sensors/kernel.py), chosen by `compiled` as in cosim.vehicle.jit.  The compiled path
+draws the same numbers from the same Generator in the same order and passes them in, and carries
+the target IDs as integer codes of one vocabulary (`SensorSuite.codes`; "" is 0) instead of
+strings: equal codes are equal IDs, so the new-object flag is the same.
 """
 
 from __future__ import annotations
@@ -26,6 +33,8 @@ from typing import Sequence
 
 import numpy as np
 
+from ..sensing import Labels, Vocabulary
+from ..vehicle.jit import use_compiled
 from .faults import FaultSpec
 from .radar import AlphaBeta, DelayLine, RadarParams, steps_of
 
@@ -36,7 +45,7 @@ class SensorSuite:
     """The radar and GPS of n hosts (string order) with the faults `faults`, stepped every dt seconds."""
 
     def __init__(self, n: int, dt: float, radar: RadarParams = RadarParams(), faults: Sequence[FaultSpec] = (),
-                 rng: np.random.Generator | None = None):
+                 rng: np.random.Generator | None = None, *, compiled: bool | None = None):
         self.n, self.dt = int(n), float(dt)
         self.radar = radar
         self.faults = tuple(faults)
@@ -54,13 +63,105 @@ class SensorSuite:
         self._frozen_gap = np.full(self.n, np.inf)
         self._frozen_vl = np.full(self.n, np.nan)
         self.k = 0
+        self.compiled = use_compiled(compiled)
+        if self.compiled:
+            self._setup_compiled()
 
     @classmethod
     def from_seed(cls, n: int, dt: float, seed: int, radar: RadarParams = RadarParams(),
-                  faults: Sequence[FaultSpec] = ()) -> "SensorSuite":
+                  faults: Sequence[FaultSpec] = (), *, compiled: bool | None = None) -> "SensorSuite":
         """A suite whose draws come from the scenario seed's own sensor stream."""
         rng = np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(SENSOR_STREAM,)))
-        return cls(n, dt, radar, faults, rng)
+        return cls(n, dt, radar, faults, rng, compiled=compiled)
+
+    # ------------------------------------------------------------------ the compiled path
+    def _setup_compiled(self) -> None:
+        """The kernel's state (delay line, IDs as codes) and the constant arguments, made once."""
+        from . import kernel
+
+        n = self.n
+        self._kernel = kernel.radar_step
+        self.codes = Vocabulary(("",))  # target ID -> code; "" (no target) is 0
+        self._tables: dict[int, tuple] = {}  # id(words) -> (words, their codes): the Labels seen
+        self._by_kind = {kind: [(f, m) for f, m in zip(self.faults, self._masks) if f.kind == kind]
+                         for kind in ("ghost", "latency", "dropout", "noise", "stuck", "gps_limit")}
+        self._ghost_code = {id(f): self.codes[f"ghost@{f.at:g}"] for f, _ in self._by_kind["ghost"]}
+        depth = self.line.depth
+        self._h = (np.zeros((depth, n)), np.zeros((depth, n)), np.zeros((depth, n), np.int64))
+        self._prev_code = np.zeros(n, np.int64)
+        self._lag = np.full(n, self.lag, np.int64)
+        self._none = (np.zeros((0, n), bool), np.zeros(0), np.zeros(0), np.zeros(0, np.int64),
+                      np.zeros((0, n)), np.zeros((0, 2, n)))
+        self._e_none = np.zeros((2, n))
+        self._no_stuck = np.zeros(n, bool)
+        f = self.filter
+        self._track = (f.r, f.rd) if f is not None else (np.full(n, np.inf), np.full(n, np.nan))
+
+    def id_codes(self, ids) -> np.ndarray:
+        """int64 codes of the target IDs `ids` (Labels, or a sequence of strings) in `self.codes`."""
+        if type(ids) is Labels:
+            words = ids.words
+            entry = self._tables.get(id(words))
+            if entry is None or entry[0] is not words or entry[1].size < len(words):  # new words (append-only)
+                entry = self._tables[id(words)] = (words, np.fromiter(map(self.codes.__getitem__, words), np.int64,
+                                                                      count=len(words)))
+            return entry[1][ids.codes]
+        return np.fromiter(map(self.codes.__getitem__, ids), np.int64, count=len(ids))
+
+    def _active(self, t: float, kind: str):
+        for f, m in zip(self.faults, self._masks):
+            if f.kind == kind and f.active(t):
+                yield f, m
+
+    def _active_compiled(self, t: float, kind: str) -> list:
+        return [(f, m) for f, m in self._by_kind[kind] if f.active(t)]
+
+    def _read_compiled(self, snap, k: int, t: float, v):
+        n, rng, none = self.n, self.rng, self._none
+        codes = self.id_codes(snap.leader)
+        ghosts = self._active_compiled(t, "ghost")
+        if ghosts:
+            g = (np.array([m for _, m in ghosts]), np.array([f.distance for f, _ in ghosts], float),
+                 np.array([f.speed for f, _ in ghosts], float), np.array([self._ghost_code[id(f)] for f, _ in ghosts],
+                                                                         np.int64))
+        else:
+            g = none[:4]
+        lat = self._active_compiled(t, "latency")
+        lag = self._lag
+        for f, m in lat:
+            lag = lag + np.where(m, steps_of(f.latency, self.dt), 0)
+        drops = self._active_compiled(t, "dropout")
+        if drops:  # the draws in the numpy path's order: each dropout, the noise floor, each noise fault
+            d = (np.array([m for _, m in drops]), np.array([f.probability for f, _ in drops], float),
+                 np.array([rng.random(n) for _ in drops]))
+        else:
+            d = (none[0], none[1], none[4])
+        noisy = self.radar.noisy
+        e_nom = rng.standard_normal((2, n)) if noisy else self._e_none
+        noise = self._active_compiled(t, "noise")
+        if noise:
+            q = (np.array([m for _, m in noise]), np.array([f.sigma_gap for f, _ in noise], float),
+                 np.array([f.sigma_rate for f, _ in noise], float), np.array([rng.standard_normal((2, n)) for _ in noise]))
+        else:
+            q = (none[0], none[1], none[2], none[5])
+        stuck_f = self._active_compiled(t, "stuck")
+        if stuck_f:
+            stuck = np.zeros(n, bool)
+            for _, m in stuck_f:
+                stuck |= m
+        else:
+            stuck = self._no_stuck
+        gap, vl, new = np.empty(n), np.empty(n), np.empty(n, bool)
+        r, rd = self._track
+        h_gap, h_rate, h_id = self._h
+        self._kernel(k, v, snap.gap, snap.v_leader, codes, *g, h_gap, h_rate, h_id, lag, *d, noisy,
+                     float(self.radar.sigma_gap), float(self.radar.sigma_rate), e_nom, *q, self._prev_code,
+                     self.filter is not None, float(self.radar.alpha), float(self.radar.beta), self.dt, r, rd,
+                     stuck, self._frozen, self._frozen_gap, self._frozen_vl, gap, vl, new)
+        v_limit = snap.v_limit
+        for f, m in self._active_compiled(t, "gps_limit"):
+            v_limit = np.where(m, f.limit, v_limit)
+        return _replaced(snap, gap=gap, v_leader=vl, v_limit=v_limit, new_target=new)
 
     @property
     def passthrough(self) -> bool:
@@ -75,15 +176,17 @@ class SensorSuite:
             m[host] = True
         return m
 
-    def _active(self, t: float, kind: str):
-        for f, m in zip(self.faults, self._masks):
-            if f.kind == kind and f.active(t):
-                yield f, m
-
     def read(self, snap):
         """The Snapshot the controllers see at this step (cosim.sensing.Snapshot; see the module doc)."""
         k, t, v = self.k, snap.t, snap.v
         self.k += 1
+        if self.compiled:
+            if self.passthrough:
+                codes = self.id_codes(snap.leader)
+                new = codes != self._prev_code
+                self._prev_code = codes
+                return _replaced(snap, new_target=new)
+            return self._read_compiled(snap, k, t, v)
         if self.passthrough:
             ids = np.asarray(snap.leader, dtype=object)  # the bridge passes a cosim.sensing.Labels
             new = ids != self._prev_id
@@ -144,3 +247,12 @@ class SensorSuite:
         for f, m in self._active(t, "gps_limit"):
             v_limit = np.where(m, f.limit, v_limit)
         return dataclasses.replace(snap, gap=gap, v_leader=v_leader, v_limit=v_limit, new_target=new)
+
+
+def _replaced(snap, **changes):
+    """dataclasses.replace(snap, **changes) for a Snapshot, without its per-field introspection (a
+    Snapshot has no __post_init__): a shallow copy with `changes` set."""
+    out = object.__new__(type(snap))
+    out.__dict__.update(snap.__dict__)
+    out.__dict__.update(changes)
+    return out
