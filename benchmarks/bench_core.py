@@ -66,6 +66,8 @@ length = 4.3
 controller = "{controller}"
 """
 LONG = dict(length=100_000.0, lanes=1)  # the one-lane motorway a string of 1000 fits on
+# --clock: what the in-process timers (n1, harness) read; cpu: every thread of the process; thread: the calling one
+CLOCKS = {"wall": time.perf_counter, "cpu": time.process_time, "thread": time.thread_time}
 
 
 # ----------------------------------------------------------------------------- single runs (child processes)
@@ -147,24 +149,36 @@ def bench_fig5(repeats: int) -> list[tuple]:
             ("fig5: cosim / floor", c / f, "x", "<= 3")]
 
 
-def bench_n1() -> list[tuple]:
-    """Fig. 5's edacc variant in this process, with timers around the controller+plant and the logging."""
+def bench_n1(clock: str = "wall") -> list[tuple]:
+    """Fig. 5's edacc variant in this process, with timers around the controller+plant and the logging.
+
+    `clock` "cpu": the timers read time.process_time (this process's CPU time, every thread: the
+    parquet writer's thread too), for a loaded machine; "thread": time.thread_time (the stepping
+    thread only)."""
     from cosim import hosts, logrows
     from cosim.results.writer import LogWriter
+    from cosim.runner import warm_kernels
     from cosim.scenario.model import load
     from cosim.sumo.bridge import CoSimulation, SumoSession, sumo_args
 
+    now = CLOCKS[clock]
     spent = {"control": 0.0, "log": 0.0}
 
     def timed(fn, key):
         def wrapper(*a, **kw):
-            t = time.perf_counter()
+            t = now()
             try:
                 return fn(*a, **kw)
             finally:
-                spent[key] += time.perf_counter() - t
+                spent[key] += now() - t
         return wrapper
 
+    sc = load(ROOT / "scenarios" / "paper_fig5.toml")
+    # the kernels loaded first (before the timers go in), as `cosim run` does in its parent before
+    # the workers start (cosim.runner.warm_kernels); reported apart: a one-off per process
+    t = now()
+    warm_kernels(sc, ["edacc"])
+    warm = now() - t
     patches = [(hosts.HostGroup, "step", "control"), (logrows.LogRows, "record", "log"),
                (logrows.LogRows, "complete", "log"), (logrows.LogRows, "flush", "log"),
                (logrows.Motion, "advance", "log"), (logrows.Motion, "track", "log")]
@@ -172,17 +186,16 @@ def bench_n1() -> list[tuple]:
     for cls, name, key in patches:
         setattr(cls, name, timed(getattr(cls, name), key))
     try:
-        sc = load(ROOT / "scenarios" / "paper_fig5.toml")
         with tempfile.TemporaryDirectory() as d:
             cs = CoSimulation(sc, sc.variant("edacc"), Path(d) / "w")
             writer = LogWriter(Path(d) / "log", formats=("parquet",))
             with SumoSession(sumo_args(sc, cs.net, cs.additional_file())) as s:
-                t0 = time.perf_counter()
+                t0 = now()
                 res = cs.run(s, writer)
-                wall = time.perf_counter() - t0
-            t = time.perf_counter()
+                wall = now() - t0
+            t = now()
             writer.close(complete=res.complete)
-            spent["log"] += time.perf_counter() - t
+            spent["log"] += now() - t
     finally:
         for cls, name, fn in saved:
             setattr(cls, name, fn)
@@ -191,7 +204,8 @@ def bench_n1() -> list[tuple]:
     return [("n1: controller + plant (HostGroup.step)", ctrl, "us/step", ""),
             ("n1: logging (rows, chunks, parquet writer)", log, "us/step", ""),
             ("n1: controller + plant + logging", ctrl + log, "us/step", "<= 100"),
-            ("n1: whole bridge step (SUMO included)", wall / k * 1e6, "us/step", "")]
+            (f"n1: whole bridge step (SUMO included, {clock} time)", wall / k * 1e6, "us/step", ""),
+            ("n1: loading the kernels once (cosim.runner.warm_kernels, before the run)", warm, "s", "")]
 
 
 def bench_strings(sizes: list[int], steps: int, repeats: int, clock: str = "wall") -> list[tuple]:
@@ -203,7 +217,7 @@ def bench_strings(sizes: list[int], steps: int, repeats: int, clock: str = "wall
     for _ in range(repeats):
         for n in sizes:
             for k in kinds:  # interleaved
-                walls[k, n].append(child(k, n, steps)[clock])
+                walls[k, n].append(child(k, n, steps)["cpu" if clock == "thread" else clock])
     slope = {}
     for k in kinds:
         t = np.array([statistics.median(walls[k, n]) for n in sizes])
@@ -264,32 +278,34 @@ def one_calls(n: int, repeats: int) -> dict:
     return {"wrapper": w, "direct": dd}
 
 
-def bench_harness(n: int, duration: float) -> list[tuple]:
+def bench_harness(n: int, duration: float, clock: str = "wall") -> list[tuple]:
+    """`clock` "cpu": time.process_time instead of time.perf_counter."""
     from cosim import hosts
     from cosim.harness import StringRun, simulate
     from cosim.profiles import Piecewise
 
+    now = CLOCKS[clock]
     spent = [0.0]
     step = hosts.HostGroup.step
 
     def timed(self, m, dt):
-        t = time.perf_counter()
+        t = now()
         try:
             return step(self, m, dt)
         finally:
-            spent[0] += time.perf_counter() - t
+            spent[0] += now() - t
 
     run = StringRun(lead=Piecewise(20.0), duration=duration, n_hosts=n, plant="driveline", v_set=25.0)
     simulate(StringRun(lead=Piecewise(20.0), duration=1.0, n_hosts=n))  # warm-up (a numba kernel compiles)
     hosts.HostGroup.step = timed
     try:
-        t = time.perf_counter()
+        t = now()
         simulate(run)
-        wall = time.perf_counter() - t
+        wall = now() - t
     finally:
         hosts.HostGroup.step = step
     hs = n * round(duration / run.dt)
-    return [(f"harness: N={n} driveline", wall / hs * 1e6, "us/host-step", "<= 1"),
+    return [(f"harness: N={n} driveline ({clock} time)", wall / hs * 1e6, "us/host-step", "<= 1"),
             (f"harness: N={n} outside HostGroup.step", (wall - spent[0]) / hs * 1e6, "us/host-step", "")]
 
 
@@ -325,8 +341,9 @@ def main(argv=None) -> int:
     ap.add_argument("--sizes", type=int, nargs="+", default=[30, 100, 300, 1000])
     ap.add_argument("--steps", type=int, default=600, help="steps of each string run")
     ap.add_argument("--quick", action="store_true", help="small sizes and one repeat (a smoke run)")
-    ap.add_argument("--clock", choices=("wall", "cpu"), default="wall",
-                    help="strings: fit wall time (a quiet machine) or the runs' CPU time (a loaded one)")
+    ap.add_argument("--clock", choices=("wall", "cpu", "thread"), default="wall",
+                    help="strings: fit wall time (a quiet machine) or the runs' CPU time (a loaded one); "
+                         "n1, harness: what their timers read (thread: the stepping thread's CPU time)")
     ap.add_argument("--child", nargs=3, metavar=("KIND", "N", "STEPS"), help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.child:
@@ -350,13 +367,13 @@ def main(argv=None) -> int:
         if s == "fig5":
             rows += bench_fig5(a.repeats)
         elif s == "n1":
-            rows += bench_n1()
+            rows += bench_n1(a.clock)
         elif s == "strings":
             rows += bench_strings(a.sizes, a.steps, a.repeats, a.clock)
         elif s == "calls":
             rows += bench_calls()
         elif s == "harness":
-            rows += bench_harness(100 if a.quick else 1000, 10.0 if a.quick else 60.0)
+            rows += bench_harness(100 if a.quick else 1000, 10.0 if a.quick else 60.0, a.clock)
         elif s == "memory":
             rows += bench_memory(100 if a.quick else 1000, (20.0, 40.0) if a.quick else (600.0, 1200.0))
     import platform
