@@ -150,8 +150,10 @@ def _warm(sc: Scenario, names: Sequence[str]) -> None:
             hb = HostBlock(1, b.controller, b.vehicle, b.plant, b.tau, b.params, b.set_speed)
             blocks.setdefault(repr(hb), hb)
     if blocks:
+        # the scenario's radar: its model's kernel (cosim/sensors/kernel.py) is loaded too
         simulate(StringRun(lead=Piecewise(sc.hosts.speed, ()), duration=2 * sc.step, dt=sc.step,
-                           dt_plant=sc.plant_step, blocks=tuple(blocks.values()), step_method=sc.step_method))
+                           dt_plant=sc.plant_step, blocks=tuple(blocks.values()), step_method=sc.step_method,
+                           radar=sc.sensors.radar))
 
 
 class RunIOError(OSError):
