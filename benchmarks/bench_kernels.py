@@ -15,7 +15,11 @@ so that the laws and the gearbox are exercised) it times, in microseconds per st
   them (numpy: the two numpy calls above; numba: the fused kernel and its argument checks);
 * lag `actuate`: LagVehicle.actuate (LagLLC + 10 exact substeps of Eq. 12);
 * `controller + plant`: EDACC.step + DrivelineVehicle.actuate, one host group's step
-  without sensing and logging.
+  without sensing and logging, as two calls;
+* `group step`: HostGroup.step of the same controller and plant (numba: the one fused call of
+  cosim/control/fused.py; numpy: the same two calls);
+* `sensors`: SensorSuite.read with the nominal radar (latency, noise, tracker), no faults
+  (numba: cosim/sensors/kernel.py).
 
 Each figure is the median of `--repeats` timed calls after a warm-up (`time.perf_counter`),
 also given per host.  Then, unless --no-startup, the one-off costs of the compiled path,
@@ -42,6 +46,9 @@ sys.path.insert(0, ROOT)
 from cosim.control.edacc import EDACC, Measurements  # noqa: E402
 from cosim.control.params import ControllerParams  # noqa: E402
 from cosim.control.plants import DrivelineVehicle, LagVehicle  # noqa: E402
+from cosim.hosts import HostGroup  # noqa: E402
+from cosim.sensing import Labels, Snapshot  # noqa: E402
+from cosim.sensors import RadarParams, SensorSuite  # noqa: E402
 from cosim.vehicle.jit import NUMBA_AVAILABLE  # noqa: E402
 from cosim.vehicle.params import paper_car  # noqa: E402
 
@@ -90,7 +97,8 @@ def time_components(n: int, compiled: bool, repeats: int) -> dict[str, float]:
         rec, (eth, ew, etq, R) = drv._rec, drv._arrays
         th, br = np.empty(n), np.empty(n)
         out["LLC"] = median_us(lambda: llc_kernel.llc_command(rec, eth, ew, etq, R, llc.band, a, e, plant.v, plant.brake,
-                                                              plant.gear, g, llc.braking, DT, th, br), repeats)
+                                                              plant.engine_torque, plant.gear, g, llc.braking, DT,
+                                                              th, br), repeats)
         th0, br0 = th.copy(), br.copy()
 
         def advance():
@@ -100,8 +108,8 @@ def time_components(n: int, compiled: bool, repeats: int) -> dict[str, float]:
 
         def two_calls():  # the unfused alternative: LLC kernel, then plant kernel
             th1, br1 = np.empty(n), np.empty(n)
-            llc_kernel.llc_command(rec, eth, ew, etq, R, llc.band, a, e, plant.v, plant.brake, plant.gear, g,
-                                   llc.braking, DT, th1, br1)
+            llc_kernel.llc_command(rec, eth, ew, etq, R, llc.band, a, e, plant.v, plant.brake, plant.engine_torque,
+                                   plant.gear, g, llc.braking, DT, th1, br1)
             kernels.driveline_advance(rec, eth, ew, etq, R, plant.v, plant.brake, plant.gear, plant.time_in_gear,
                                       plant.engine_speed, plant.engine_torque, plant.flat, th1, br1, g, 10, DT)
         out["LLC + plant, 2 calls"] = median_us(two_calls, repeats, reset=lambda: drv.set_speed(m.v))
@@ -124,6 +132,15 @@ def time_components(n: int, compiled: bool, repeats: int) -> dict[str, float]:
         dd = ctrl.step(m, DT)
         drv.actuate(dd.a_des, dd.engaged, g, f, DT)
     out["controller + plant"] = median_us(both, repeats, reset=lambda: drv.set_speed(m.v))
+    group = HostGroup(ctrl, drv)
+    out["group step"] = median_us(lambda: group.step(m, DT), repeats, reset=lambda: drv.set_speed(m.v))
+    suite = SensorSuite(n, DT, RadarParams(), compiled=compiled)
+    z = np.zeros(n, bool)
+    snap = Snapshot(t=0.0, v=m.v, gap=m.gap, leader=Labels(np.zeros(n, np.int32), ["lead", ""]), v_leader=m.v_leader,
+                    v_limit=m.v_limit, next_limit=m.next_limit, next_limit_dist=m.next_limit_dist, grade=m.grade,
+                    flat=z, set=~z, fault=z, x=np.zeros(n), edge=Labels(np.zeros(n, np.int32), ["e"]),
+                    lane=np.zeros(n, np.int64))
+    out["sensors"] = median_us(lambda: suite.read(snap), repeats)
     return out
 
 

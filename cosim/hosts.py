@@ -19,6 +19,10 @@ hosts is a list of groups, each a block of consecutive string positions (front f
 `GROUPS` maps every controller name a scenario may use to its `GroupKind`, which builds the
 group; a new law is a new entry (and a new Controller class), not a new branch in shared code.
 
+Where the controller and plant kernels compose (an EDACC on either plant, compiled path),
+`HostGroup.step` makes one compiled call for the checks, the EDACC and the LLC + plant
+(cosim.control.fused); it gives what `controller.step` then `plant.actuate` give (tests/test_fused.py).
+
 Timing of one controller step of length dt, starting at t:
   sense at t -> controller (mode, a_des) -> LLC (throttle, brake) -> plant integrates
   [t, t+dt] in dt/dt_plant substeps -> the world is told the speed at t+dt.
