@@ -1,9 +1,11 @@
 """The switch between the numba-compiled kernels and the pure-numpy reference code.
 
-The hot paths (plant substeps, lower-level controller, EDACC state machine and laws)
-exist twice: as vectorised numpy (the reference, and the fallback without numba) and
-as numba kernels that loop over the hosts of a group (cosim/vehicle/kernels.py,
-cosim/control/llc_kernel.py, cosim/control/edacc_kernel.py).  The kernels mirror the
+The hot paths (plant substeps, lower-level controller, EDACC state machine and laws,
+plausibility checks, the sensor suite's radar) exist twice: as vectorised numpy (the
+reference, and the fallback without numba) and as numba kernels that loop over the hosts
+of a group (cosim/vehicle/kernels.py, cosim/control/llc_kernel.py,
+cosim/control/edacc_kernel.py, cosim/control/plausibility_kernel.py,
+cosim/sensors/kernel.py; cosim/control/group_kernel.py composes a group's step from them).  The kernels mirror the
 numpy code operation by operation, without fastmath, so both give the same numbers
 to round-off (tests/test_kernels.py).
 
