@@ -19,6 +19,10 @@ hosts is a list of groups, each a block of consecutive string positions (front f
 `GROUPS` maps every controller name a scenario may use to its `GroupKind`, which builds the
 group; a new law is a new entry (and a new Controller class), not a new branch in shared code.
 
+Where the controller and plant kernels compose (an EDACC on either plant, compiled path),
+`HostGroup.step` makes one compiled call for the checks, the EDACC and the LLC + plant
+(cosim.control.fused); it gives what `controller.step` then `plant.actuate` give (tests/test_fused.py).
+
 Timing of one controller step of length dt, starting at t:
   sense at t -> controller (mode, a_des) -> LLC (throttle, brake) -> plant integrates
   [t, t+dt] in dt/dt_plant substeps -> the world is told the speed at t+dt.
@@ -34,6 +38,7 @@ import numpy as np
 from .control.base import Actuation, Controller, Plant
 from .control.cacc import CACC, CACCParams
 from .control.edacc import EDACC, Decision, Measurements
+from .control.fused import fuse
 from .control.params import ControllerParams
 from .control.plants import PLANTS, make_plant
 from .timing import check_steps  # noqa: F401  (re-exported: cosim.scenario.model imports it from here)
@@ -105,6 +110,9 @@ class HostGroup:
         self.label = label  # the log's `controller` column
         self.n = plant.n
         self.v_set = np.full(self.n, float(set_speed))  # m/s, the drivers' set speed
+        # one compiled call per step where the controller and plant kernels compose (an EDACC on
+        # either plant, compiled path: cosim.control.fused), else the two calls below
+        self._fused = fuse(controller, plant)
 
     @classmethod
     def build(cls, vehicle: VehicleParams, params: ControllerParams, v0, *, plant: str = "driveline",
@@ -120,10 +128,12 @@ class HostGroup:
         return self.plant.v
 
     def step(self, m: Measurements, dt: float) -> HostStep:
+        f = self._fused
+        if f is not None and f.controller is self.controller and f.plant is self.plant:  # (not replaced since)
+            return HostStep(*f.step(m, dt))
         decision = self.controller.step(m, dt)
         act = self.plant.actuate(decision.a_des, decision.engaged, m.grade, m.flat, dt)
         return HostStep(decision, act)
-
 
     def engage(self) -> None:
         """Start engaged (cosim.control.edacc.EDACC.engage): in Cruise or Trail from the first step."""
