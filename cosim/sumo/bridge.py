@@ -37,6 +37,7 @@ from ..takeover import Takeover
 from ..vehicle.params import preset
 from . import additional as addl
 from . import ring_traffic, sumolog
+from .arrivals import Arrivals, DropArrived, LiveFlags, widen
 from .networks import NetworkInfo, network
 from .sensing import Sensors, road_facts
 from .session import SumoSession
@@ -61,6 +62,9 @@ class VariantResult:
     error: str = ""
     hosts: list[str] = field(default_factory=list)  # the hosts' SUMO IDs, string position 0 first
     taken_over: list[str] = field(default_factory=list)  # traffic.penetration: the demand cars taken over
+    # the hosts that reached their route's end (SUMO's arrived list): {"t": s, "vehicle": ID,
+    # "travel_time": s from the start of the run, "distance": m driven until its last step}
+    arrivals: list[dict] = field(default_factory=list)
 
 
 def sumo_args(sc: Scenario, net: NetworkInfo, add_file: Path, log_file: Path | None = None) -> list[str]:
@@ -92,18 +96,26 @@ def sumo_args(sc: Scenario, net: NetworkInfo, add_file: Path, log_file: Path | N
 
 
 class _Presence:
-    """Which vehicles are in the network, from SUMO's departed/arrived lists (not getIDList every step)."""
+    """Which vehicles are in the network, from SUMO's departed/arrived lists (not getIDList every step).
+
+    `arrived`: the hosts that reached their route's end in the last step (string order; the bridge
+    takes them); `lost`: hosts gone otherwise (an error)."""
 
     def __init__(self, api, hosts: Sequence[str]):
         self.api = api
-        self.hosts = set(hosts)
+        self.hosts = set(hosts)  # the hosts still driving
         self.order = {v: i for i, v in enumerate(hosts)}  # string position (hosts may be demand cars)
         self.ids = set(api.vehicle.getIDList())
         self.exact = False  # after a teleport: read getIDList every step (a teleporting car is off the road)
         self.lost: list[str] = [v for v in hosts if v not in self.ids]
+        self.arrived: list[str] = []
 
     def after_step(self, teleported: bool) -> None:
         sim = self.api.simulation
+        gone = sim.getArrivedIDList()
+        if gone and self.hosts.intersection(gone):
+            self.arrived = sorted(self.hosts.intersection(gone), key=self.order.__getitem__)
+            self.hosts.difference_update(gone)
         if teleported:
             self.exact = True
         if self.exact:
@@ -111,10 +123,8 @@ class _Presence:
             self.lost = sorted(self.hosts - self.ids, key=self.order.__getitem__)
             return
         self.ids.update(sim.getDepartedIDList())
-        gone = sim.getArrivedIDList()
         if gone:
             self.ids.difference_update(gone)
-            self.lost = sorted(self.hosts.intersection(gone), key=self.order.__getitem__)
 
 
 class CoSimulation:
@@ -320,13 +330,16 @@ class CoSimulation:
         self.suite = SensorSuite.from_seed(n, self.dt, self.sc.seed, self.sc.sensors.radar, self.sc.sensors.faults)
         self.takeover = Takeover(n, self.sc.driver)
 
-    def sensors(self, session: SumoSession) -> Sensors:
-        """The reader of this string's sensors (after `insert`)."""
-        ranges = np.array([self.blocks[j].params.radar_range for j in self.block_of])
+    def sensors(self, session: SumoSession, live: np.ndarray | None = None) -> Sensors:
+        """The reader of this string's sensors (after `insert`); of the hosts `live` (string positions)
+        only, when given (the others have arrived: cosim.sumo.arrivals)."""
+        live = np.arange(self.n) if live is None else live
+        ranges = np.array([self.blocks[j].params.radar_range for j in self.block_of[live]])
         # a lane's limit changes only by a speed sign: cosim's (sc.signs), or one that sumo.extra_args may
         # load (an additional or configuration file); otherwise each lane's limit is read once
         dynamic = bool(self.sc.signs) or bool(self.sc.sumo.extra_args)
-        return Sensors(session.api, session.calls, self.host_ids, radar_range=ranges, min_gap=self.min_gap,
+        return Sensors(session.api, session.calls, [self.host_ids[i] for i in live], radar_range=ranges,
+                       min_gap=self.min_gap[live],
                        facts=road_facts(self.net.net_file), neighbor_radar=self.sc.sumo.neighbor_radar,
                        other_range=float(ranges.max(initial=0.0)), dynamic_limits=dynamic)
 
@@ -341,7 +354,9 @@ class CoSimulation:
         res.hosts, res.taken_over = list(self.host_ids), list(self.taken_over)
         sensors = self.sensors(session)
         presence = _Presence(api, self.host_ids)
-        log = LogRows(writer, variant=self.var.name, host_ids=self.host_ids, string_pos=np.arange(n),
+        arrivals = Arrivals(n)  # hosts that completed their route: parked, not commanded, not logged
+        live = last = None  # the string positions still driving (None: all), the last n-row snapshot
+        log = LogRows(DropArrived(writer, self.host_ids, arrivals), variant=self.var.name, host_ids=self.host_ids, string_pos=np.arange(n),
                       controllers=np.concatenate([np.empty(0, object)] + [np.full(g.n, g.label, dtype=object) for g in self.groups]),
                       v_set=np.concatenate([np.empty(0)] + [g.v_set for g in self.groups]), background=True)
         motion = Motion(n, dt)
@@ -361,12 +376,22 @@ class CoSimulation:
                 pause.tick(k)
                 t = k * dt
                 if presence.lost:
-                    raise BridgeError(f"{presence.lost[0]} left the network at t={t:g} s: the route is too short "
-                                      f"for {sc.duration:g} s (network {self.net.name}, {self.net.length:.0f} m)")
-                hv = sensors.speeds()
+                    raise BridgeError(f"{presence.lost[0]} left the network at t={t:g} s without reaching its "
+                                      f"route's end (network {self.net.name})")
+                if presence.arrived:  # reached the route's end in the last step: parked from now on
+                    live = self._arrive(presence, arrivals, t, last, res)
+                    sensors = self.sensors(session, live)
+                    commanded[arrivals.gone] = np.nan
+                if live is None:
+                    hv = sensors.speeds()
+                    hv_log = hv
+                else:  # the parked hosts keep their last speed for their controllers, NaN for the log
+                    hv = last.v.copy()
+                    hv[live] = sensors.speeds()
+                    hv_log = np.where(arrivals.gone, np.nan, hv)
                 # --- the previous step's acceleration, now that v(t) is known
-                log.complete(*motion.advance(hv, sensors.speeds_of(motion.tracked, presence.ids)))
-                if k == self.n_steps:
+                log.complete(*motion.advance(hv_log, sensors.speeds_of(motion.tracked, presence.ids)))
+                if k == self.n_steps or arrivals.all:
                     break
                 if k == self.k_engage and k > 0:  # ring: the hosts stop driving as human cars
                     driven = self._engage(api, hv, sensors)
@@ -375,8 +400,14 @@ class CoSimulation:
                 self.flags.update(t)
                 self._cut_ins(api, t, cut_state, presence.ids)
                 others = [(v, roles[v]) for v in scripted if v in presence.ids] if tracked else None
-                snap = sensors.snapshot(t, hv, self.flags, refresh_gps=k in sign_steps, others=others,
-                                        traffic=sc.log_traffic)
+                if live is None:
+                    snap = sensors.snapshot(t, hv, self.flags, refresh_gps=k in sign_steps, others=others,
+                                            traffic=sc.log_traffic)
+                else:
+                    snap = widen(sensors.snapshot(t, hv[live], LiveFlags(self.flags, live),
+                                                  refresh_gps=k in sign_steps, others=others, traffic=sc.log_traffic),
+                                 live, last, self.flags, no_leader=sensors.vids[""], no_edge=sensors.lanes.edges[""])
+                last = snap
                 # --- SUMO's backstop may have changed a commanded speed: the plant takes it as its state
                 override = np.abs(hv - commanded) > 1e-6
                 if override.any():
@@ -396,10 +427,11 @@ class CoSimulation:
                     steps[j] = (sl, g.step(measurements(sensed, sl, g.v_set), dt))
                 self._handover(api, t, steps)
                 human = self.takeover.human
+                off = human | arrivals.gone  # not commanded: driven by SUMO's driver, or arrived
                 for j, g, sl, ids in driven:
                     v_next = steps[j][1].v_next
-                    if human[sl].any():
-                        mine = ~human[sl]
+                    if off[sl].any():
+                        mine = ~off[sl]
                         list(map(calls.set_speed, [i for i, c in zip(ids, mine) if c], v_next[mine].tolist()))
                         commanded[sl] = np.where(mine, v_next, np.nan)
                     else:
@@ -429,7 +461,7 @@ class CoSimulation:
                 res.steps = k + 1
                 if progress is not None and k % report == 0:
                     progress(k, self.n_steps)
-            res.complete = True
+            res.complete = True  # every step, or every host has completed its route
         except KeyboardInterrupt:
             res.complete = False
         finally:
@@ -438,6 +470,17 @@ class CoSimulation:
         if progress is not None:
             progress(self.n_steps if res.complete else res.steps, self.n_steps)
         return res
+
+    def _arrive(self, presence: _Presence, arrivals: Arrivals, t: float, last, res: VariantResult) -> np.ndarray:
+        """The hosts SUMO reported arrived after the last step: their time, the record, and the
+        string positions still driving."""
+        for vid in presence.arrived:
+            i = presence.order[vid]
+            arrivals.t[i] = t
+            res.arrivals.append({"t": round(t, 6), "vehicle": vid, "travel_time": round(t, 6),
+                                 "distance": None if last is None else round(float(last.x[i]), 3)})
+        presence.arrived = []
+        return arrivals.live
 
     def _driven(self) -> list:
         return [(j, g, sl, self.host_ids[sl]) for j, (g, sl) in enumerate(zip(self.groups, self.slices)) if g.driven]
