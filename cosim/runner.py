@@ -207,7 +207,7 @@ def run_variant_to_parquet(sc: Scenario, variant: str, part_dir: str, gui: bool 
     traffic = TrafficMetrics(sc.step * sc.log_every, all_traffic=sc.log_traffic == "all",
                              route_edges=_main_route(sc) if sc.log_traffic == "all" else ())
     out = {"variant": variant, "complete": False, "steps": 0, "collisions": [], "teleports": 0, "teleport_list": [],
-           "hosts": [],
+           "hosts": [], "arrivals": [],
            "overrides": 0, "sumo_version": "", "error": "", "interrupted": False}
     try:
         try:
@@ -221,13 +221,14 @@ def run_variant_to_parquet(sc: Scenario, variant: str, part_dir: str, gui: bool 
     finally:
         writer.close(complete=bool(out["complete"]))
         hosts = out.get("hosts") or [f"host{i}" for i in range(sum(b.count for b in sc.variant(variant).blocks))]
-        events.add_sumo(out["collisions"], out["teleport_list"], hosts)
+        events.add_sumo(out["collisions"], out["teleport_list"], hosts, arrivals=out["arrivals"])
         events.write(part, complete=bool(out["complete"]))
     out["summary"] = acc.finish(out["collisions"], out["teleports"], out["overrides"], bool(out["complete"]),
                                 warnings=[w.as_dict() for w in sc.warnings],
                                 sumo_warnings=read_warnings(part / LOG_NAME))
     out["summary"]["events"] = events.summary()
-    out["summary"]["traffic"] = traffic.finish(out["summary"]["events"])
+    out["summary"]["traffic"] = traffic.finish(out["summary"]["events"], arrivals=out["arrivals"],
+                                               hosts=hosts)
     if sc.penetration is not None:  # which cars of the demand became the hosts (cosim.sumo.bridge._take_over)
         p = sc.penetration
         out["summary"]["penetration"] = {"rate": p.rate, "window": p.window, "margin": p.margin, "route": p.route,

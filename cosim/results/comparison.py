@@ -26,6 +26,11 @@ METRICS: tuple[tuple[str, str, str], ...] = (
     ("speeding_time", "s", "host time above the legal limit + 2 km/h, summed over the hosts"),
     ("rms_accel", "m/s^2", "RMS acceleration over every host row"),
     ("rms_jerk", "m/s^3", "RMS jerk over every host row"),
+    ("completed", "-", "hosts that reached their route's end (an `arrived` event), of `hosts`"),
+    ("hosts", "-", "hosts of the variant"),
+    ("travel_time", "s", "mean over the hosts that completed their route of the time from the start of the run to "
+     "their arrival (null: none completed)"),
+    ("travel_time_max", "s", "the longest of those travel times: the last host's arrival (null: none completed)"),
     ("travel_time_per_km", "s/km", "mean over the hosts of time logged / distance driven, per km"),
     ("mean_speed", "m/s", "mean over the hosts of distance driven / time logged"),
     ("speed_std", "m/s", "standard deviation of the speed over every logged row (t >= 0) of every vehicle in the "
@@ -33,7 +38,10 @@ METRICS: tuple[tuple[str, str, str], ...] = (
     ("speed_std_route", "m/s", "the same over the rows on the main route's edges"),
     ("host_teleports", "-", "teleports of hosts"),
     ("background_teleports", "-", "teleports of the other vehicles, counted apart"),
+    ("per_host", "-", "per host ID: `completed` (bool), `travel_time` (s, null unless completed), `distance` (m "
+     "driven until its last logged row), `speeding_time` (s above the legal limit + 2 km/h)"),
 )
+_NOT_PLOTTED = ("host_teleports", "background_teleports", "per_host", "hosts")
 
 
 class SpeedSpread:
@@ -78,6 +86,7 @@ class TrafficMetrics:
         self.spread, self.spread_route = SpeedSpread(), SpeedSpread()
         self.brake_rows = 0
         self.speeding_rows = 0
+        self.speeding_by: dict[str, int] = {}  # host -> rows above the limit + 2 km/h
         self.sum_a2 = self.n_a = 0.0
         self.sum_j2 = self.n_j = 0.0
         self.first: dict[str, tuple[float, float]] = {}  # host -> (t, x) of its first row
@@ -96,7 +105,8 @@ class TrafficMetrics:
         j = np.asarray(columns["jerk"], dtype=float)[idx]
         self.brake_rows += int(np.count_nonzero(state == "Brake"))
         with np.errstate(invalid="ignore"):
-            self.speeding_rows += int(np.count_nonzero(v > lim + SPEEDING_MARGIN))
+            fast = v > lim + SPEEDING_MARGIN
+        self.speeding_rows += int(np.count_nonzero(fast))
         fa, fj = np.isfinite(a), np.isfinite(j)
         self.sum_a2 += float(np.dot(a[fa], a[fa]))
         self.n_a += int(fa.sum())
@@ -109,6 +119,7 @@ class TrafficMetrics:
             rows = np.flatnonzero(veh == h)
             self.first.setdefault(h, (float(t[rows[0]]), float(x[rows[0]])))
             self.last[h] = (float(t[rows[-1]]), float(x[rows[-1]]))
+            self.speeding_by[h] = self.speeding_by.get(h, 0) + int(np.count_nonzero(fast[rows]))
 
     def _add_spread(self, columns: Mapping[str, np.ndarray]) -> None:
         role = np.asarray(columns["role"], dtype=object)
@@ -120,9 +131,23 @@ class TrafficMetrics:
             on = np.fromiter((e in self.route_edges for e in edge.tolist()), dtype=bool, count=edge.size)
             self.spread_route.add(v[on])
 
-    def finish(self, events: Mapping | None = None) -> dict:
-        """The table row; `events` is cosim.results.events.EventDetector.summary()."""
+    def finish(self, events: Mapping | None = None, *, arrivals=(), hosts=()) -> dict:
+        """The table row; `events` is cosim.results.events.EventDetector.summary(), `arrivals` the
+        bridge's record of the hosts that completed their route (t, vehicle, travel_time, distance),
+        `hosts` the variant's host IDs (default: those with rows)."""
         ev = dict(events or {})
+        arrived = {a["vehicle"]: a for a in arrivals}
+        hosts = list(hosts) or list(self.first)
+        per_host = {}
+        for h in hosts:
+            a = arrived.get(h)
+            x0 = self.first.get(h, (0.0, 0.0))[1]
+            x1 = self.last.get(h, (0.0, x0))[1]
+            per_host[h] = {"completed": a is not None,
+                           "travel_time": None if a is None else a.get("travel_time"),
+                           "distance": round(x1 - x0, 3) if h in self.first else None,
+                           "speeding_time": round(self.speeding_by.get(h, 0) * self.dt_log, 6)}
+        times = [p["travel_time"] for p in per_host.values() if p["travel_time"] is not None]
         counts = ev.get("counts", {})
         pace, speed = [], []
         for h, (t0, x0) in self.first.items():
@@ -139,12 +164,17 @@ class TrafficMetrics:
             "speeding_time": round(self.speeding_rows * self.dt_log, 6),
             "rms_accel": round(math.sqrt(self.sum_a2 / self.n_a), 4) if self.n_a else None,
             "rms_jerk": round(math.sqrt(self.sum_j2 / self.n_j), 4) if self.n_j else None,
+            "completed": sum(p["completed"] for p in per_host.values()),
+            "hosts": len(per_host),
+            "travel_time": round(float(np.mean(times)), 3) if times else None,
+            "travel_time_max": round(float(max(times)), 3) if times else None,
             "travel_time_per_km": round(float(np.mean(pace)), 3) if pace else None,
             "mean_speed": round(float(np.mean(speed)), 3) if speed else None,
             "speed_std": _round(self.spread.std()) if self.all_traffic else None,
             "speed_std_route": _round(self.spread_route.std()) if self.all_traffic and self.route_edges else None,
             "host_teleports": int(ev.get("host_teleports", 0)),
             "background_teleports": int(ev.get("background_teleports", 0)),
+            "per_host": per_host,
         }
 
 
@@ -173,7 +203,7 @@ def plot_comparison(table: Mapping[str, Mapping], path: Path, title: str = "") -
     from .writer import write_bytes_atomic
 
     names = list(table)
-    keys = [k for k, _, _ in METRICS if k not in ("host_teleports", "background_teleports")
+    keys = [k for k, _, _ in METRICS if k not in _NOT_PLOTTED
             and not (k.startswith("speed_std") and all(table[n].get(k) is None for n in names))]
     cols = math.ceil(len(keys) / 2)
     fig = Figure(figsize=(3.0 * cols, 6.0))

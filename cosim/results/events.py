@@ -32,6 +32,10 @@ type                from                   rule
 ``collision``       SUMO                   ``getCollisions``: vehicle = collider, other = victim
 ``teleport``        SUMO                   ``getStartingTeleportIDList``: vehicle = the teleported
                                            car, host or not (details ``{"host": bool}``)
+``arrived``         SUMO                   ``getArrivedIDList``: a host reached its route's end and
+                                           left the network (details ``travel_time``, s from the
+                                           start of the run, and ``distance``, m driven); it has
+                                           no log rows from then on
 ==================  =====================  =========================================================
 
 A host's first row makes no transition event (there is nothing before it); a flag that is
@@ -93,7 +97,7 @@ FLAGS: tuple[Flag, ...] = (
 )
 # the transition types derived from value columns (for the docs and the summary's counts)
 TRANSITIONS = ("cut_in", "cut_out", "limit_change", "state_change")
-SUMO_TYPES = ("collision", "teleport")
+SUMO_TYPES = ("collision", "teleport", "arrived")
 
 
 def event_types() -> tuple[str, ...]:
@@ -217,9 +221,10 @@ class EventDetector:
 
     # ------------------------------------------------------------------ what SUMO reports
     def add_sumo(self, collisions: Sequence[Mapping] = (), teleports: Sequence[Mapping] = (),
-                 hosts: Sequence[str] = ()) -> None:
-        """Collisions (the bridge's dicts: t, collider, victim, type, lane, pos) and teleports
-        (t, vehicle) of the run; `hosts` are the host IDs."""
+                 hosts: Sequence[str] = (), arrivals: Sequence[Mapping] = ()) -> None:
+        """Collisions (the bridge's dicts: t, collider, victim, type, lane, pos), teleports
+        (t, vehicle) and host arrivals (t, vehicle, travel_time, distance) of the run; `hosts` are
+        the host IDs."""
         hs = set(hosts)
         for c in collisions:
             self._emit(c["t"], c["collider"], "collision", c["victim"],
@@ -227,6 +232,9 @@ class EventDetector:
                         "host": c["collider"] in hs or c["victim"] in hs})
         for tp in teleports:
             self._emit(tp["t"], tp["vehicle"], "teleport", "", {"host": tp["vehicle"] in hs})
+        for a in arrivals:
+            self._emit(a["t"], a["vehicle"], "arrived", "", {"travel_time": a.get("travel_time"),
+                                                             "distance": a.get("distance")})
 
     # ------------------------------------------------------------------ results
     def table(self):
@@ -255,7 +263,7 @@ class EventDetector:
         cut = [json.loads(r[5]) for r in self.rows if r[3] == "cut_in"]
         gaps = [d["gap"] for d in cut if d.get("gap") is not None]
         ttcs = [d["ttc"] for d in cut if d.get("ttc") is not None]
-        sumo = [(r[3], json.loads(r[5]).get("host", False)) for r in self.rows if r[3] in SUMO_TYPES]
+        sumo = [(r[3], json.loads(r[5]).get("host", False)) for r in self.rows if r[3] in ("collision", "teleport")]
         return {"counts": counts,
                 "cut_in_min_gap": min(gaps) if gaps else None,  # m
                 "cut_in_min_ttc": min(ttcs) if ttcs else None,  # s, closing cut-ins only
