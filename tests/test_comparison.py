@@ -62,3 +62,22 @@ def test_table_and_plot(tmp_path):
     import sys
 
     assert "matplotlib.pyplot" not in sys.modules  # the Agg canvas, as every cosim plot
+
+
+def test_travel_time_and_completion_per_host():
+    """host0 arrives at 1.85 s (the bridge's record), host1 does not: completed 1 of 2, the travel
+    time is host0's, and per_host has both, with each host's speeding time."""
+    m = TrafficMetrics(0.1)
+    m.add(chunk(0.0, 10))
+    row = m.finish(arrivals=[{"t": 1.85, "vehicle": "host0", "travel_time": 1.85, "distance": 27.0}],
+                   hosts=["host0", "host1"])
+    assert (row["completed"], row["hosts"]) == (1, 2)
+    assert row["travel_time"] == row["travel_time_max"] == 1.85
+    assert row["per_host"]["host0"] == {"completed": True, "travel_time": 1.85, "distance": pytest.approx(27.0),
+                                        "speeding_time": pytest.approx(1.0)}
+    assert row["per_host"]["host1"]["completed"] is False and row["per_host"]["host1"]["travel_time"] is None
+    assert row["per_host"]["host1"]["speeding_time"] == 0.0  # 20 m/s under 27.78
+    none = TrafficMetrics(0.1)
+    none.add(chunk(0.0, 3))
+    r = none.finish()
+    assert (r["completed"], r["hosts"], r["travel_time"]) == (0, 2, None)

@@ -69,3 +69,44 @@ def test_the_bremen_network_is_its_motorway_route():
     assert net.net_file.name == "highway.net.xml" and net.net_file.is_file()
     assert net.main_route == osm.find_route("bremen_main").edges
     assert net.ramp_route == osm.find_route("bremen_ramp").edges
+
+
+ROUTE_END_M = 2766.6  # m, a10_east's length (docs/networks.md)
+
+
+@pytest.mark.sumo
+@pytest.mark.slow
+def test_every_host_of_a10_traffic_completes_its_route(tmp_path):
+    """The shipped a10_traffic, all five variants: every host drives a10_east to its end and leaves
+    the network (an `arrived` event, no log row from then on, no bridge error); the run ends at the
+    last arrival, before `duration`; the comparison table has each host's travel time."""
+    from cosim.results.events import read_events
+    from cosim.results.writer import read_log
+    from cosim.sumo.bridge import CoSimulation
+
+    sc = load(ROOT / "scenarios" / "a10_traffic.toml")
+    names = [v.name for v in sc.variants]
+    assert set(names) == {"edacc", "acc", "cacc", "sumo-acc", "krauss"}
+    out = run_scenario(sc, tmp_path / "out", plot=True, quiet=True, jobs=2)
+    assert out.complete and not out.failed
+    assert (out.out_dir / "comparison.png").is_file()
+    log, ev = read_log(out.out_dir), read_events(out.out_dir)
+    depart = CoSimulation(sc, sc.variant("edacc"), tmp_path / "w").depart_distances(sc.hosts.speed)
+    for name in names:
+        row = out.summary["comparison"][name]
+        assert (row["completed"], row["hosts"]) == (3, 3), (name, row["per_host"])
+        arrived = ev[(ev.variant == name) & (ev.type == "arrived")].set_index("vehicle")
+        assert sorted(arrived.index) == ["host0", "host1", "host2"]
+        hosts = log[(log.variant == name) & (log.string_pos >= 0)]
+        assert hosts.t.max() < sc.duration - 10.0  # the run ended with the last arrival
+        for i, h in enumerate(["host0", "host1", "host2"]):
+            t_arr = float(arrived.loc[h, "t"])
+            mine = hosts[hosts.vehicle == h]
+            assert mine.t.max() < t_arr and mine.t.max() >= t_arr - 0.1 - 1e-9  # rows until the step before
+            p = row["per_host"][h]
+            assert p["completed"] and p["travel_time"] == pytest.approx(t_arr)
+            # its front was within one step (v dt, plus rounding) of the route's end at its last row
+            end = depart[i] + float(mine.x.iloc[-1])
+            assert ROUTE_END_M - float(mine.v.iloc[-1]) * sc.step - 0.5 <= end <= ROUTE_END_M + 0.5, (name, h, end)
+        assert row["travel_time_max"] == pytest.approx(float(arrived.t.max()))
+        assert row["collisions"] == 0
