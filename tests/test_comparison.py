@@ -81,3 +81,29 @@ def test_travel_time_and_completion_per_host():
     none.add(chunk(0.0, 3))
     r = none.finish()
     assert (r["completed"], r["hosts"], r["travel_time"]) == (0, 2, None)
+
+
+def test_speeding_counts_in_a_lower_limit_zone_from_1_s_in():
+    """host0 meets a drop 27.78 -> 22.22 m/s at t = 1.0 s and slows from 30 m/s at 2 m/s^2: the zone
+    rows start 1 s after the drop; the excess there is v - 22.22 (analytic), speeding while it exceeds
+    2 km/h.  A rise of the limit ends the zone."""
+    dt = 0.1
+    t = np.round(np.arange(0.0, 6.0, dt), 10)
+    lim = np.where(t < 1.0, 27.78, np.where(t < 5.0, 22.22, 33.33))
+    v = np.maximum(30.0 - 2.0 * np.maximum(t - 1.0, 0.0), 22.22)
+    cols = {"t": t, "string_pos": np.zeros(t.size, int), "vehicle": np.full(t.size, "host0", object),
+            "state": np.full(t.size, "Speed_Limit", object), "v": v, "v_limit": lim, "a": np.zeros(t.size),
+            "jerk": np.zeros(t.size), "x": np.cumsum(v) * dt}
+    whole = TrafficMetrics(dt)
+    whole.add(cols)
+    split = TrafficMetrics(dt)  # the zone carries across chunks
+    for sl in (slice(0, 13), slice(13, 33), slice(33, None)):
+        split.add({k: a[sl] for k, a in cols.items()})
+    for m in (whole, split):
+        row = m.finish()
+        inside = (t >= 2.0 - 1e-9) & (t < 5.0)
+        assert row["zone_excess_max"] == pytest.approx(float(np.max(v[inside] - lim[inside])))  # 28 - 22.22 at 2 s
+        assert row["zone_speeding_time"] == pytest.approx(np.count_nonzero(inside & (v - lim > 2 / 3.6)) * dt)
+    flat = TrafficMetrics(dt)
+    flat.add({**cols, "v_limit": np.full(t.size, 27.78)})
+    assert flat.finish()["zone_excess_max"] is None and flat.finish()["zone_speeding_time"] == 0.0

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 SPEEDING_MARGIN = 2.0 / 3.6  # m/s: "above the limit + 2 km/h" (issue 10)
+ZONE_GRACE = 1.0  # s: "once it is 1 s into a lower-limit zone" (issue 10), from its first row there
 
 # (key, unit, meaning)
 METRICS: tuple[tuple[str, str, str], ...] = (
@@ -24,6 +25,9 @@ METRICS: tuple[tuple[str, str, str], ...] = (
     ("cut_in_min_ttc", "s", "smallest time to collision at a closing cut-in (null: none)"),
     ("brake_time", "s", "host time in Brake, summed over the hosts"),
     ("speeding_time", "s", "host time above the legal limit + 2 km/h, summed over the hosts"),
+    ("zone_speeding_time", "s", "the same, counting only the rows 1 s or more into a lower-limit zone (after the "
+     "limit at the host dropped, until it rises again)"),
+    ("zone_excess_max", "m/s", "the largest v - limit on those rows (null: no host entered a lower-limit zone)"),
     ("rms_accel", "m/s^2", "RMS acceleration over every host row"),
     ("rms_jerk", "m/s^3", "RMS jerk over every host row"),
     ("completed", "-", "hosts that reached their route's end (an `arrived` event), of `hosts`"),
@@ -87,6 +91,9 @@ class TrafficMetrics:
         self.brake_rows = 0
         self.speeding_rows = 0
         self.speeding_by: dict[str, int] = {}  # host -> rows above the limit + 2 km/h
+        self.zone_rows = 0
+        self.zone_excess: float | None = None
+        self._zone: dict[str, tuple[float, float]] = {}  # host -> (its last limit, time its lower zone began)
         self.sum_a2 = self.n_a = 0.0
         self.sum_j2 = self.n_j = 0.0
         self.first: dict[str, tuple[float, float]] = {}  # host -> (t, x) of its first row
@@ -120,6 +127,26 @@ class TrafficMetrics:
             self.first.setdefault(h, (float(t[rows[0]]), float(x[rows[0]])))
             self.last[h] = (float(t[rows[-1]]), float(x[rows[-1]]))
             self.speeding_by[h] = self.speeding_by.get(h, 0) + int(np.count_nonzero(fast[rows]))
+            self._zones(h, t[rows], v[rows], lim[rows])
+
+    def _zones(self, h: str, t: np.ndarray, v: np.ndarray, lim: np.ndarray) -> None:
+        """One host's rows of a chunk: the time each row has spent in a lower-limit zone (entered
+        where the limit drops, left where it rises), and the speeding there."""
+        last, begun = self._zone.get(h, (math.nan, math.nan))
+        before = np.r_[last, lim[:-1]]
+        with np.errstate(invalid="ignore"):
+            drop, rise = lim < before - 1e-9, lim > before + 1e-9
+        change = drop | rise
+        at = np.maximum.accumulate(np.where(change, np.arange(t.size), -1))
+        begin = np.where(at >= 0, np.where(drop[np.maximum(at, 0)], t[np.maximum(at, 0)], math.nan), begun)
+        with np.errstate(invalid="ignore"):
+            inside = t - begin >= ZONE_GRACE - 1e-9
+            excess = v - lim
+            self.zone_rows += int(np.count_nonzero(inside & (excess > SPEEDING_MARGIN)))
+        if inside.any():
+            worst = float(np.max(excess[inside]))
+            self.zone_excess = worst if self.zone_excess is None else max(self.zone_excess, worst)
+        self._zone[h] = (float(lim[-1]), float(begin[-1]))
 
     def _add_spread(self, columns: Mapping[str, np.ndarray]) -> None:
         role = np.asarray(columns["role"], dtype=object)
@@ -162,6 +189,8 @@ class TrafficMetrics:
             "cut_in_min_ttc": ev.get("cut_in_min_ttc"),
             "brake_time": round(self.brake_rows * self.dt_log, 6),
             "speeding_time": round(self.speeding_rows * self.dt_log, 6),
+            "zone_speeding_time": round(self.zone_rows * self.dt_log, 6),
+            "zone_excess_max": None if self.zone_excess is None else round(self.zone_excess, 4),
             "rms_accel": round(math.sqrt(self.sum_a2 / self.n_a), 4) if self.n_a else None,
             "rms_jerk": round(math.sqrt(self.sum_j2 / self.n_j), 4) if self.n_j else None,
             "completed": sum(p["completed"] for p in per_host.values()),
