@@ -110,3 +110,41 @@ def test_every_host_of_a10_traffic_completes_its_route(tmp_path):
             assert ROUTE_END_M - float(mine.v.iloc[-1]) * sc.step - 0.5 <= end <= ROUTE_END_M + 0.5, (name, h, end)
         assert row["travel_time_max"] == pytest.approx(float(arrived.t.max()))
         assert row["collisions"] == 0
+    # the A10 is 100 km/h throughout and the set speed 100 km/h: the EDACC never exceeds it by 2 km/h
+    assert out.summary["comparison"]["edacc"]["speeding_time"] == 0.0
+    assert out.summary["comparison"]["edacc"]["zone_excess_max"] is None  # no lower-limit zone on the A10
+
+
+LOOKAHEAD_ZONE = """
+[[speed_sign]]
+at = 0.0
+speed_kmh = 80
+edges = ["264308376"]
+
+[variants.edacc]
+controller = "edacc"
+
+[variants.edacc-no-lookahead]
+controller = "edacc"
+params = { limit_lookahead = false }
+"""
+
+
+@pytest.mark.sumo
+@pytest.mark.slow
+def test_with_look_ahead_the_edacc_keeps_a_lower_limit_from_1_s_into_the_zone(tmp_path):
+    """a10_traffic with an 80 km/h zone on a10_east's last edge (1771 m to the end;
+    benchmarks/lookahead_study.py): with look-ahead, no EDACC host is above 80 + 2 km/h once 1 s
+    into the zone; without it (the paper's Speed_Limit) the hosts that meet the sign at speed are
+    (docs/traffic.md: 16 km/h over), so the check can fail."""
+    text = (ROOT / "scenarios" / "a10_traffic.toml").read_text()
+    f = tmp_path / "a10_zone.toml"
+    f.write_text(text.partition("[variants.edacc]")[0] + LOOKAHEAD_ZONE)
+    out = run_scenario(load(f), tmp_path / "out", plot=False, quiet=True, jobs=2)
+    assert out.complete and not out.failed
+    on, off = out.summary["comparison"]["edacc"], out.summary["comparison"]["edacc-no-lookahead"]
+    assert on["completed"] == off["completed"] == 3
+    assert on["zone_excess_max"] is not None and on["zone_excess_max"] <= 2.0 / 3.6
+    assert on["zone_speeding_time"] == 0.0
+    assert off["zone_excess_max"] > 2.0 / 3.6 and off["zone_speeding_time"] > 0.0
+    assert on["collisions"] == off["collisions"] == 0
