@@ -3,8 +3,10 @@ network, and the shipped traffic scenarios' validity.  Short runs with real libs
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from cosim.runner import run_scenario
@@ -148,3 +150,45 @@ def test_with_look_ahead_the_edacc_keeps_a_lower_limit_from_1_s_into_the_zone(tm
     assert on["zone_speeding_time"] == 0.0
     assert off["zone_excess_max"] > 2.0 / 3.6 and off["zone_speeding_time"] > 0.0
     assert on["collisions"] == off["collisions"] == 0
+
+
+def stop_and_go_cycles(v, stop: float = 0.1, moving: float = 1.0) -> int:
+    """Standstill-and-move-off cycles of a speed trace: below `stop` m/s, then above `moving` m/s."""
+    n, stopped = 0, False
+    for x in v:
+        if x < stop and not stopped:
+            stopped = True
+        elif x > moving and stopped:
+            stopped, n = False, n + 1
+    return n
+
+
+@pytest.mark.sumo
+@pytest.mark.slow
+def test_a10_jam_every_edacc_host_stops_and_moves_off_three_times(tmp_path):
+    """The shipped a10_jam's first 300 s after the hosts enter (its queue, its traffic; the whole
+    run to the route's end takes about 640 s, docs/traffic.md): every EDACC host comes to a standstill
+    (< 0.1 m/s) and moves off (> 1 m/s) at least 3 times (measured 4), without SET action, without
+    collision, and never drops to Standby or OFF after its engagement."""
+    text = (ROOT / "scenarios" / "a10_jam.toml").read_text()
+    text, n = re.subn(r"(?m)^duration = .*$", "duration = 300.0", text)
+    assert n == 1
+    f = tmp_path / "jam300.toml"
+    f.write_text(text)
+    out = run_scenario(load(f), tmp_path / "out", plot=False, quiet=True, variants=["edacc"], jobs=1)
+    assert out.complete and not out.failed
+    from cosim.results.writer import read_log
+
+    log = read_log(out.out_dir)
+    hosts = log[log.string_pos >= 0]
+    assert sorted(hosts.vehicle.unique()) == ["host0", "host1", "host2"]
+    for h, g in hosts.groupby("vehicle"):
+        g = g.sort_values("t")
+        assert stop_and_go_cycles(g.v.to_numpy()) >= 3, h
+        state = g.state.to_numpy()
+        engaged = (~np.isin(state, ["Standby", "OFF"])).nonzero()[0]
+        assert engaged.size and engaged[0] <= 10  # engaged within 1 s (the Standby dwell after SET)
+        assert not np.isin(state[engaged[0]:], ["Standby", "OFF"]).any(), h
+        assert g.gap.min() > 2.5  # never closer than SUMO's collision test (the host vType's minGap)
+    assert out.summary["comparison"]["edacc"]["collisions"] == 0
+    assert out.summary["variants"]["edacc"]["collisions"]["count"] == 0
