@@ -40,6 +40,10 @@ from .timing import check_steps  # noqa: F401  (re-exported: cosim.scenario.mode
 from .v2v import ChannelParams, V2VChannel
 from .vehicle.params import VehicleParams, preset
 
+# a throttle at or above this is wide open (the lower-level controller clips it to 1,
+# cosim.vehicle.engine.throttle_for): the powertrain can give no more acceleration
+FULL_THROTTLE = 1.0 - 1e-9
+
 __all__ = ["GROUPS", "CONTROLLERS", "EDACC_CONFIGS", "PLANTS", "Block", "CACCGroup", "Group", "HostBlock",
            "HostGroup", "HostStep", "SumoDriven", "V2V_CONTROLLERS",
            "GroupKind", "HOST_STARTS", "build_group", "build_groups", "check_steps", "cosim_driven", "group_kind", "group_slices",
@@ -105,6 +109,7 @@ class HostGroup:
         self.label = label  # the log's `controller` column
         self.n = plant.n
         self.v_set = np.full(self.n, float(set_speed))  # m/s, the drivers' set speed
+        self._full_load: np.ndarray | None = None  # bool per host: the plant was at full throttle last step
 
     @classmethod
     def build(cls, vehicle: VehicleParams, params: ControllerParams, v0, *, plant: str = "driveline",
@@ -120,8 +125,11 @@ class HostGroup:
         return self.plant.v
 
     def step(self, m: Measurements, dt: float) -> HostStep:
+        m.full_load = self._full_load  # the last step's: the controller's anti-windup (cosim.control.edacc)
         decision = self.controller.step(m, dt)
         act = self.plant.actuate(decision.a_des, decision.engaged, m.grade, m.flat, dt)
+        with np.errstate(invalid="ignore"):  # NaN throttle (no engine): never at full load
+            self._full_load = act.throttle >= FULL_THROTTLE
         return HostStep(decision, act)
 
 

@@ -62,6 +62,27 @@ def test_cruise_36_to_60_settles_without_overshoot(plant):
     assert v.max() - 60.0 <= 1.0
 
 
+@pytest.mark.parametrize("compiled", [False, True])
+def test_no_overshoot_after_full_throttle_acceleration(compiled, monkeypatch):
+    """60 -> 100 km/h with no leader on the PHEM car's driveline (issue 10, a10_jam): the engine is
+    at full throttle for about 10 s and delivers 1.05-1.15 m/s^2 where the PI asks for up to
+    2.4 m/s^2.  The anti-windup also stops integrating while the powertrain is at full load
+    (Measurements.full_load, set by the host group from the last throttle): the host settles at
+    the set speed instead of winding up to 103.3 km/h (5 s above 102 km/h) as before."""
+    import cosim.vehicle.jit as jit
+    from cosim.vehicle.params import preset
+
+    if compiled and not jit.NUMBA_AVAILABLE:
+        pytest.skip("numba not available")
+    monkeypatch.setattr(jit, "COMPILED_DEFAULT", compiled)
+    df = run_string(duration=40.0, v0=60 * KMH, plant="driveline", v_set=100 * KMH,
+                    vehicle=preset("phem-eu4-gasoline"), **FAR)
+    h = host(df)
+    assert h.leader.eq("").all() and (h.throttle >= 1.0 - 1e-9).sum() >= 50  # wide open for 5 s or more
+    assert h.v.max() <= (100 + 0.5) * KMH, h.v.max() / KMH  # measured 100.09 km/h
+    assert abs(h.v.iloc[-1] - 100 * KMH) < 0.1 * KMH
+
+
 def test_paper_gains_fail_routh_hurwitz():
     tau = 0.5  # s, paper Eq. 12
     p = ControllerParams.paper()

@@ -447,7 +447,7 @@ def test_edacc_kernel(data, params, dt):
     m = Measurements(v=v, gap=arr(0.0, 200.0, (np.inf, 0.5)), v_leader=arr(0.0, 40.0),
                      v_set=arr(5.0, 40.0), v_limit=v_limit, next_limit=arr(3.0, 40.0, (np.inf,)),
                      next_limit_dist=arr(-5.0, 800.0, (np.inf,)), grade=arr(-0.1, 0.1),
-                     flat=bools(), set=bools() | bools(), fault=bools() & bools())
+                     flat=bools(), set=bools() | bools(), fault=bools() & bools(), full_load=bools())
     m.v_leader = np.where(np.isfinite(m.gap), m.v_leader, np.nan)
     ref, cmp = EDACC(params, n, compiled=False), EDACC(params, n, compiled=True)
     state = dict(

@@ -58,6 +58,9 @@ class Measurements:
     fault: np.ndarray  # bool, Fault flag
     new_target: np.ndarray | None = field(default=None, kw_only=True)  # bool, the radar tracks a new object
     # this step (None: unknown; cosim.sensors sets it)
+    full_load: np.ndarray | None = field(default=None, kw_only=True)  # bool, the powertrain was at full
+    # throttle over the last step: it could not deliver more acceleration (None: unknown, as False;
+    # cosim.hosts.HostGroup sets it from the plant's last actuation)
 
     @classmethod
     def free_road(cls, n: int, v, v_set, **kw) -> "Measurements":
@@ -257,6 +260,7 @@ class EDACC:
                      self.flat_hold, self.gap_integral, self.prev_gap, self.ref_gap, self.vl_prev, self.a_lead,
                      f(m.v, n), f(m.gap, n), f(m.v_leader, n), f(m.v_set, n), f(m.v_limit, n), f(m.next_limit, n),
                      f(m.next_limit_dist, n), b(m.flat, n), b(m.set, n), b(m.fault, n),
+                     b(False if m.full_load is None else m.full_load, n),
                      mode, out[0], engaged, out[1], out[2], out[3], out[4])
         return Decision(mode=mode, a_des=out[0], engaged=engaged, v_ref=out[1], d_des=out[2], d_min=out[3],
                         d_max=out[4])
@@ -426,7 +430,8 @@ class EDACC:
         # --- anti-windup: integrate only while the PI is the law that acts ----------------
         speed_mode = _IS_SPEED_MODE[mode]
         pi_acts = speed_mode & (a_cruise <= a_gap)
-        sat_hi = a_cruise >= p.a_max
+        # the PI's own limit, or the powertrain's: at full throttle more a_des gives no more acceleration
+        sat_hi = (a_cruise >= p.a_max) | (False if m.full_load is None else np.asarray(m.full_load, bool))
         sat_lo = a_cruise <= p.a_min
         integrate = pi_acts & ~(sat_hi & (e > 0)) & ~(sat_lo & (e < 0))
         self.integral = np.where(integrate, integral + e * dt, np.where(pi_acts, integral, 0.0))

@@ -136,6 +136,7 @@ def _kernels(salt: str):
                    mode, time_in_mode, integral, v_ref_f, a_prev, flat_hold, gap_integral, prev_gap, ref_gap,
                    vl_prev, a_lead,
                    v_in, gap_in, v_leader_in, v_set, v_limit, next_limit, next_limit_dist, flat_in, set_in, fault_in,
+                   full_load_in,
                    mode_out, a_out, engaged_out, v_ref_out, d_des_out, d_min_out, d_max_out):
         """EDACC.step for all hosts: state arrays in place, the Decision into the *_out arrays.
 
@@ -293,7 +294,7 @@ def _kernels(salt: str):
 
             # --- anti-windup ---------------------------------------------------------------
             pi_acts = is_speed[md] and a_cruise <= a_gap
-            sat_hi = a_cruise >= P.a_max
+            sat_hi = a_cruise >= P.a_max or full_load_in[k]
             sat_lo = a_cruise <= P.a_min
             integrate = pi_acts and not (sat_hi and e > 0) and not (sat_lo and e < 0)
             if integrate:
