@@ -59,13 +59,13 @@ def test_an_arrived_host_s_rows_from_its_arrival_on_are_dropped():
     cols = {"t": t, "vehicle": veh, "string_pos": np.tile([0, 1, -1], 3), "v": np.arange(9.0)}
     w.append(cols)  # nobody has arrived: the chunk as it is
     assert sink.chunks[-1] is cols
-    arr.t[0] = 0.1
+    arr.arrive(0, 0.1)
     assert not arr.all and list(arr.live) == [1]
     w.append(cols)
     out = sink.chunks[-1]
     assert list(np.asarray(out["vehicle"])) == ["host0", "host1", "host0x", "host1", "host0x", "host1", "host0x"]
     np.testing.assert_array_equal(out["t"], [0.0, 0.0, 0.0, 0.1, 0.1, 0.2, 0.2])
-    arr.t[1] = 0.2
+    arr.arrive(1, 0.2)
     assert arr.all
     w.append({**cols, "vehicle": np.asarray(veh)})  # object IDs work too
     assert list(sink.chunks[-1]["v"]) == [0.0, 1.0, 2.0, 4.0, 5.0, 8.0]

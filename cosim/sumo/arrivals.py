@@ -26,19 +26,23 @@ import numpy as np
 from ..sensing import Labels, Snapshot
 
 
-@dataclasses.dataclass
 class Arrivals:
-    """Which hosts (string positions) have arrived, and when (scenario time, s)."""
+    """Which hosts (string positions) have arrived, and when (scenario time, s).
 
-    n: int
-    t: np.ndarray = dataclasses.field(init=False)  # s, time of arrival per host; inf while driving
+    `t` is inf while a host drives; `arrive` records one.  `gone` (bool per host) and `all` are
+    kept up to date by `arrive`, so that a step reads them without computing anything."""
 
-    def __post_init__(self):
-        self.t = np.full(self.n, math.inf)
+    def __init__(self, n: int):
+        self.n = int(n)
+        self.t = np.full(self.n, math.inf)  # s, time of arrival per host
+        self.gone = np.zeros(self.n, dtype=bool)
+        self.count = 0
 
-    @property
-    def gone(self) -> np.ndarray:
-        return np.isfinite(self.t)
+    def arrive(self, i: int, t: float) -> None:
+        if not self.gone[i]:
+            self.t[i] = t
+            self.gone = np.isfinite(self.t)  # a new array: a caller's earlier view stays as it was
+            self.count += 1
 
     @property
     def live(self) -> np.ndarray:
@@ -47,7 +51,7 @@ class Arrivals:
 
     @property
     def all(self) -> bool:
-        return self.n > 0 and bool(self.gone.all())
+        return self.n > 0 and self.count == self.n
 
 
 def widen(snap: Snapshot, live: np.ndarray, last: Snapshot, flags, *, no_leader: int, no_edge: int) -> Snapshot:

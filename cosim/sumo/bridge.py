@@ -476,7 +476,7 @@ class CoSimulation:
         string positions still driving."""
         for vid in presence.arrived:
             i = presence.order[vid]
-            arrivals.t[i] = t
+            arrivals.arrive(i, t)
             res.arrivals.append({"t": round(t, 6), "vehicle": vid, "travel_time": round(t, 6),
                                  "distance": None if last is None else round(float(last.x[i]), 3)})
         presence.arrived = []
