@@ -16,6 +16,9 @@ step, in this order:
 4. log: on logged steps (log_every), cosim.logrows writes the rows into preallocated
    column buffers and hands them to the writer in chunks.
 Scripted actors (lead, cut-ins) get setSpeed with speedMode 0 too.
+A host that reaches the end of its route leaves SUMO (its arrived list): from the next step it is
+parked (cosim.sumo.arrivals: not read, not commanded, not logged), and the run ends once every
+host has arrived.
 """
 
 from __future__ import annotations
@@ -356,7 +359,8 @@ class CoSimulation:
         presence = _Presence(api, self.host_ids)
         arrivals = Arrivals(n)  # hosts that completed their route: parked, not commanded, not logged
         live = last = None  # the string positions still driving (None: all), the last n-row snapshot
-        log = LogRows(DropArrived(writer, self.host_ids, arrivals), variant=self.var.name, host_ids=self.host_ids, string_pos=np.arange(n),
+        log = LogRows(DropArrived(writer, self.host_ids, arrivals), variant=self.var.name, host_ids=self.host_ids,
+                      string_pos=np.arange(n),
                       controllers=np.concatenate([np.empty(0, object)] + [np.full(g.n, g.label, dtype=object) for g in self.groups]),
                       v_set=np.concatenate([np.empty(0)] + [g.v_set for g in self.groups]), background=True)
         motion = Motion(n, dt)
