@@ -164,13 +164,17 @@ def _check_insertion(sc: Scenario, net: NetworkInfo, road: _Road, val: Validator
                 val.fail("scenario.duration", f"the lead reaches the end of the main route of {sc.network} "
                                               f"({net.length:.0f} m) at t = {t_end:.1f} s, before the run ends at "
                                               f"t = {sc.duration:g} s; shorten the run or lower hosts.depart_pos")
-        elif vi == 0:
+        elif vi == 0 and not sc.route_files:
+            # the hosts leave the network at the route's end and the run ends with the last one
+            # (cosim.sumo.arrivals); in demand traffic (traffic.*route_files) that is the point of
+            # the run, and duration only an upper bound, so only scripted runs are told
             v_top = max(max(b.set_speed for b in v.blocks), h.speed)
             left = net.length - first
             if v_top * sc.duration > left:
                 val.warn("scenario.duration", f"without a lead, the first host would reach the end of the main route "
                                               f"of {sc.network} at about t = {left / v_top:.0f} s at "
-                                              f"{v_top * 3.6:.0f} km/h, before the run ends at t = {sc.duration:g} s")
+                                              f"{v_top * 3.6:.0f} km/h, before the run ends at t = {sc.duration:g} s; "
+                                              "the run ends when the last host has arrived there")
 
 
 def _check_lanes(sc: Scenario, net: NetworkInfo, road: _Road, val: Validator) -> None:
