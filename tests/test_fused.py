@@ -179,3 +179,23 @@ def test_length_check():
     m.gap = np.full(3, np.inf)
     with pytest.raises(ValueError, match="one entry per host"):
         g.step(m, 0.1)
+
+
+def test_full_load_anti_windup_is_the_same_fused_and_unfused():
+    """Measurements.full_load (the powertrain at full throttle last step: the cruise PI stops
+    integrating upwards) reaches the fused kernel as it reaches the unfused EDACC.  A host at 5 m/s
+    on an 8 % climb with a set speed of 25 m/s is at full throttle within a few steps."""
+    g = _group("driveline", ControllerParams(), 2, 0)
+    g.controller.integral[:] = 0.0
+    a, b = copy.deepcopy(g), copy.deepcopy(g)
+    b._fused = None
+    assert a._fused is not None
+    seen = False
+    for _ in range(40):
+        for h in (a, b):
+            m = Measurements.free_road(2, h.v, 25.0, grade=np.full(2, 0.08))
+            h.step(m, 0.1)
+        seen |= bool(a._full_load.any())
+        assert_same("full_load", a._full_load, b._full_load)
+        assert_same("integral", a.controller.integral, b.controller.integral)
+    assert seen, "the climb never reached full throttle: the test saw no full-load step"

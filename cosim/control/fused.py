@@ -55,6 +55,7 @@ class FusedEDACC:
             checks = Plausibility(controller.p, self.n, compiled=True)
         self.checks = checks
         self._per_dt: dict[float, tuple] = {}
+        self._no_load = np.zeros(self.n, np.bool_)  # Measurements.full_load None: never at full load
 
     def _constants(self, dt) -> tuple:
         """(dt as float, prefilter decay, the checks' two decays, plant substeps) for this dt, as the
@@ -90,7 +91,8 @@ class FusedEDACC:
         ctrl = (c._rec, dtf, decay) + self._table + (
             fsm.mode, fsm.time_in_mode, c.integral, c.v_ref_f, c.a_prev, c.flat_hold, c.gap_integral, c.prev_gap,
             c.ref_gap, c.vl_prev, c.a_lead, m.v, m.gap, m.v_leader, m.v_set, m.v_limit, m.next_limit,
-            m.next_limit_dist, m.flat, m.set, fault, mode, a_des, engaged, fl[1], fl[2], fl[3], fl[4])
+            m.next_limit_dist, m.flat, m.set, fault, self._no_load if m.full_load is None else m.full_load, mode,
+            a_des, engaged, fl[1], fl[2], fl[3], fl[4])
         inputs = (m.v, m.gap, m.v_leader, m.v_set, m.v_limit, m.next_limit, m.next_limit_dist, m.grade, m.flat, m.set,
                   m.fault, nt)
         p = pl.model
