@@ -104,10 +104,10 @@ def warm_kernels(sc: Scenario, names: Sequence[str]) -> None:
 
 
 class _RefuseScipy:
-    """A meta-path finder that lets no scipy module be imported (see _scipy_deferred)."""
+    """A meta-path finder that lets no scipy.linalg module be imported (see _scipy_deferred)."""
 
     def find_spec(self, name, path=None, target=None):
-        if name == "scipy" or name.startswith("scipy."):
+        if name == "scipy.linalg" or name.startswith("scipy.linalg."):
             raise ModuleNotFoundError(f"{name} is deferred while numba loads cosim's kernels", name=name)
         return None
 
@@ -117,11 +117,14 @@ def _scipy_deferred():
     """Load numba without its BLAS probe.  When numba loads its array registries (at the first
     kernel call) it imports scipy.linalg to see whether a BLAS is there: about 0.13 CPU-s of the
     parent's start-up (scipy.linalg, numpy.f2py), for a flag that only np.correlate/np.convolve
-    read, and cosim's kernels call neither (nor anything of np.linalg).  Inside the block scipy
+    read, and cosim's kernels call neither (nor anything of np.linalg).  Inside the block scipy.linalg
     cannot be imported; afterwards numba's flag is set as the probe would have set it (scipy
     installed or not), so compiled code behaves as before and np.dot/np.linalg still import
-    scipy when they compile.  Without effect when scipy or numba's registries are loaded already."""
-    if "scipy" in sys.modules or "numba.np.arraymath" in sys.modules:
+    scipy when they compile.  Without effect when scipy.linalg or numba's registries are loaded already
+    (numba's own import loads the top-level scipy package for a version check; until the fix of the
+    third session that disabled this deferral, measured 0.13-0.25 s of the parent's start-up)."""
+    # numba's own import loads the top-level scipy package (a version check) but not scipy.linalg
+    if "scipy.linalg" in sys.modules or "numba.np.arraymath" in sys.modules:
         yield
         return
     finder = _RefuseScipy()
