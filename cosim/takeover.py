@@ -46,13 +46,21 @@ class Takeover:
         self.human = np.zeros(n, bool)  # the driver drives (from the step after the reaction time)
         self._was_engaged = np.zeros(n, bool)
         self._since = np.full(n, np.nan)  # s, when the host dropped to Standby by a fault (NaN: it did not)
+        # False while no host is driven by the driver or waiting out its reaction time: then a step
+        # without any Fault changes nothing but the engaged flags (the fast path of `update`)
+        self.busy = False
+        self._none = np.zeros(n, bool)
+        self._none.flags.writeable = False
 
     def update(self, t: float, fault: np.ndarray, engaged: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(taken, released): bool arrays of the hosts the driver takes over / hands back at this step."""
+        """(taken, released): bool arrays of the hosts the driver takes over / hands back at this step
+        (read-only: nobody, when nothing changes)."""
         fault, engaged = np.asarray(fault, bool), np.asarray(engaged, bool)
         if not self.p.enabled:
-            none = np.zeros(self.human.shape, bool)
-            return none, none
+            return self._none, self._none
+        if not self.busy and not fault.any():  # the full rules below would change only this
+            self._was_engaged = engaged.copy()
+            return self._none, self._none
         dropped = self._was_engaged & ~engaged & fault
         self._since = np.where(dropped, t, self._since)
         self._was_engaged = engaged.copy()
@@ -62,4 +70,5 @@ class Takeover:
         due = ~self.human & ~engaged & (t - self._since >= self.p.reaction_time - 1e-9)
         self.human = (self.human & ~released) | due
         self._since = np.where(due, np.nan, self._since)
+        self.busy = bool(self.human.any() or not np.isnan(self._since).all())
         return due, released
