@@ -147,6 +147,7 @@ class CoSimulation:
         # the hosts' sensor models (cosim.sensors) and the driver who takes over after a fault
         self.suite = SensorSuite.from_seed(self.n, self.dt, sc.seed, sc.sensors.radar, sc.sensors.faults)
         self.takeover = Takeover(self.n, sc.driver)
+        self._no_fault = np.zeros(self.n, bool)  # the Fault flags of a decision that has none
 
     # ------------------------------------------------------------------ setup
     def host_types(self) -> tuple[addl.HostType, ...]:
@@ -319,6 +320,7 @@ class CoSimulation:
         self.flags = HostFlags(n, self.sc.events)
         self.suite = SensorSuite.from_seed(n, self.dt, self.sc.seed, self.sc.sensors.radar, self.sc.sensors.faults)
         self.takeover = Takeover(n, self.sc.driver)
+        self._no_fault = np.zeros(n, bool)
 
     def sensors(self, session: SumoSession) -> Sensors:
         """The reader of this string's sensors (after `insert`)."""
@@ -387,7 +389,7 @@ class CoSimulation:
                 # --- control and actuation, one call per group (SUMO-driven groups: nothing to do)
                 sensed = sense(self.suite, snap)  # what the sensors report (the log keeps the truth)
                 human = self.takeover.human
-                if human.any():  # the driver drives these: their plants take SUMO's speed
+                if self.takeover.busy and human.any():  # the driver drives these: their plants take SUMO's speed
                     for _, g, sl, _ in driven:
                         if human[sl].any():
                             g.plant.set_speed(np.where(human[sl], hv[sl], g.plant.v))
@@ -396,9 +398,10 @@ class CoSimulation:
                     steps[j] = (sl, g.step(measurements(sensed, sl, g.v_set), dt))
                 self._handover(api, t, steps)
                 human = self.takeover.human
+                anyone = self.takeover.busy and human.any()  # some host is driven by the driver
                 for j, g, sl, ids in driven:
                     v_next = steps[j][1].v_next
-                    if human[sl].any():
+                    if anyone and human[sl].any():
                         mine = ~human[sl]
                         list(map(calls.set_speed, [i for i, c in zip(ids, mine) if c], v_next[mine].tolist()))
                         commanded[sl] = np.where(mine, v_next, np.nan)
@@ -465,13 +468,22 @@ class CoSimulation:
         """The driver takes over the hosts that a Fault dropped to Standby a reaction time ago (SUMO's
         car-following model drives them: setSpeed -1, speedMode 31, the human tau) and hands back
         those whose controller is engaged again (cosim.takeover)."""
-        fault, engaged = np.zeros(self.n, bool), np.zeros(self.n, bool)
-        for sl, hs in steps:
-            if hs is not None:
-                engaged[sl] = hs.decision.engaged
-                if getattr(hs.decision, "fault", None) is not None:
-                    fault[sl] = hs.decision.fault
+        if len(steps) == 1 and steps[0][1] is not None:  # one group, cosim drives it: its own arrays
+            d = steps[0][1].decision
+            engaged = d.engaged
+            fault = getattr(d, "fault", None)
+            if fault is None:
+                fault = self._no_fault
+        else:
+            fault, engaged = np.zeros(self.n, bool), np.zeros(self.n, bool)
+            for sl, hs in steps:
+                if hs is not None:
+                    engaged[sl] = hs.decision.engaged
+                    if getattr(hs.decision, "fault", None) is not None:
+                        fault[sl] = hs.decision.fault
         taken, released = self.takeover.update(t, fault, engaged)
+        if taken is released:  # nobody (the fast path of Takeover.update)
+            return
         for i in np.flatnonzero(taken):
             vid = self.host_ids[i]
             api.vehicle.setSpeed(vid, -1)
