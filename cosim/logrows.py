@@ -66,7 +66,10 @@ class Motion:
         self._a_hosts = np.full(n, np.nan)
         self.tracked: np.ndarray = np.empty(0, dtype=object)  # IDs of the others of the previous step
         self._v_others = np.empty(0)
-        self._a_others: dict[str, float] = {}
+        # the others' accelerations of the last advance and their IDs (the array `tracked` was then):
+        # when the same array comes back (cosim.sumo.sensing reuses it for the same vehicles) they align
+        self._a_of: np.ndarray = self.tracked
+        self._a_prev = np.empty(0)
 
     def advance(self, v_hosts: np.ndarray, v_tracked: np.ndarray):
         dt = self.dt
@@ -78,12 +81,15 @@ class Motion:
         self._v_hosts = v_hosts
         a_o = (v_tracked - self._v_others) / dt
         if self.tracked.size:
-            prev = self._a_others
-            j_o = (a_o - np.array([prev.get(v, np.nan) for v in self.tracked])) / dt
-            self._a_others = dict(zip(self.tracked, a_o.tolist()))
+            if self.tracked is self._a_of:  # the same vehicles, in the same order
+                prev = self._a_prev
+            else:
+                known = dict(zip(self._a_of.tolist(), self._a_prev.tolist()))
+                prev = np.array([known.get(v, np.nan) for v in self.tracked.tolist()], dtype=float)
+            j_o = (a_o - prev) / dt
         else:
             j_o = a_o
-            self._a_others = {}
+        self._a_of, self._a_prev = self.tracked, a_o
         return a_h, j_h, a_o, j_o
 
     def track(self, others: Others | None) -> None:

@@ -137,7 +137,13 @@ class Sensors:
         self._gps_lane = np.full(self.n, -1, dtype=np.intp)  # lane row of the cached look-ahead
         self._gps_next = np.full(self.n, math.inf)  # m/s, next different limit
         self._gps_at = np.full(self.n, math.inf)  # m, odometer reading where it starts
+        # the hosts' lanes of the last step, their rows, and what the snapshot took from them (v_limit,
+        # edge, lane, next_limit): reused while no host changes lanes (and limits and look-ahead cannot change)
+        self._last_lanes: list[str] | None = None
+        self._lane_codes = np.empty(0, dtype=np.intp)
+        self._lane_view: tuple | None = None
         self._min_gap_of: dict[str, float] = {}
+        self._others_named: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}  # (IDs, roles) -> their object arrays
         self._zeros = np.zeros(self.n)
 
     # ------------------------------------------------------------------ reads
@@ -159,7 +165,13 @@ class Sensors:
         lane_ids = list(map(c.lane_id, ids))
         x = np.fromiter(map(c.distance, ids), dtype=float, count=n)
         radar = list(map(c.leader, ids, self._ranges))
-        codes = self.lanes.codes(lane_ids)
+        same_lanes = lane_ids == self._last_lanes  # the usual step: no host changed lanes
+        if same_lanes:
+            codes = self._lane_codes
+        else:
+            codes = self.lanes.codes(lane_ids)
+            codes.flags.writeable = False
+            self._last_lanes, self._lane_codes = lane_ids, codes
 
         # --- radar: getLeader's gap excludes the host's minGap; add it back for the true bumper gap
         lid, raw_gap = zip(*radar) if n else ((), ())
@@ -210,17 +222,26 @@ class Sensors:
                 occupied.update(other[1])
             self.lanes.refresh(occupied)
         lanes = self.lanes
-        v_limit = lanes.limit[codes]
-        stale = (codes != self._gps_lane).nonzero()[0] if not refresh_gps else np.arange(n)
-        for i in stale.tolist():
-            self._gps_next[i], self._gps_at[i] = self._look_ahead(ids[i], lane_ids[i], float(v_limit[i]), float(x[i]))
-        self._gps_lane = codes
+        if same_lanes and not self.dynamic_limits and not refresh_gps and self._lane_view is not None:
+            # nothing of the lanes changed: the same (read-only) arrays as the step before
+            v_limit, edge, lane, next_limit = self._lane_view
+        else:
+            v_limit = lanes.limit[codes]
+            stale = (codes != self._gps_lane).nonzero()[0] if not refresh_gps else np.arange(n)
+            for i in stale.tolist():
+                self._gps_next[i], self._gps_at[i] = self._look_ahead(ids[i], lane_ids[i], float(v_limit[i]),
+                                                                      float(x[i]))
+            self._gps_lane = codes
+            edge, lane, next_limit = Labels(lanes.edge_code[codes], lanes.edges.words), lanes.index[codes], self._gps_next.copy()
+            for a in (v_limit, edge.codes, lane, next_limit):
+                a.flags.writeable = False
+            self._lane_view = (v_limit, edge, lane, next_limit)
         grade = np.radians(np.fromiter(map(c.slope, ids), dtype=float, count=n)) if self.facts.elevation else self._zeros
 
         snap = Snapshot(t=t, v=v, gap=gap, leader=Labels(leader, self.vids.words), v_leader=v_leader,
-                        v_limit=v_limit, next_limit=self._gps_next.copy(), next_limit_dist=self._gps_at - x,
+                        v_limit=v_limit, next_limit=next_limit, next_limit_dist=self._gps_at - x,
                         grade=grade, flat=flags.flat.copy(), set=flags.set.copy(), fault=flags.fault.copy(),
-                        x=x, edge=Labels(lanes.edge_code[codes], lanes.edges.words), lane=lanes.index[codes])
+                        x=x, edge=edge, lane=lane)
         if other is not None:
             o, o_rows = other
             o_codes = np.array(o_rows, dtype=np.intp)
@@ -281,7 +302,8 @@ class Sensors:
         """Others (edge, lane and limit filled in by the caller) and their lane rows."""
         c, lanes, pos = self.c, self.lanes, self.pos
         m = len(vids)
-        num = np.full((4, m), math.nan)  # v, x, gap, v_leader
+        num = np.empty((4, m))  # v, x, gap, v_leader
+        num.fill(math.nan)
         leader, rows = [""] * m, [0] * m
         for j, vid in enumerate(vids):
             num[0, j] = speed_of[vid] if vid in speed_of else c.speed(vid)
@@ -296,9 +318,16 @@ class Sensors:
                 num[2, j] = g + mg
                 leader[j] = lead
                 num[3, j] = v_hosts[p] if p >= 0 else (speed_of[lead] if lead in speed_of else c.speed(lead))
-        o = Others(vehicle=np.array(vids, dtype=object), role=np.array(roles, dtype=object), v=num[0], x=num[1],
-                   edge=None, lane=None, gap=num[2], leader=np.array(leader, dtype=object), v_leader=num[3],
-                   v_limit=None)
+        key = (tuple(vids), tuple(roles))  # the same few vehicles step after step: their ID and role arrays once
+        named = self._others_named.get(key)
+        if named is None:
+            if len(self._others_named) > 64:
+                self._others_named.clear()
+            named = self._others_named[key] = (np.array(vids, dtype=object), np.array(roles, dtype=object))
+            for a in named:
+                a.flags.writeable = False
+        o = Others(vehicle=named[0], role=named[1], v=num[0], x=num[1], edge=None, lane=None, gap=num[2],
+                   leader=np.array(leader, dtype=object), v_leader=num[3], v_limit=None)
         return o, rows
 
 
