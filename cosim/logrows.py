@@ -51,6 +51,9 @@ _ACTUATION = ("throttle", "brake_torque", "engine_speed", "gear")
 _OPTIONAL = ("v2v_degraded", "fault")
 
 
+_NO_OTHERS = Others.empty()
+
+
 class Motion:
     """Acceleration and jerk of the vehicles of consecutive steps: hosts by string position, others by ID.
 
@@ -142,6 +145,8 @@ class LogRows:
         self._seen: dict[str, dict] = {name: {} for name in _STR_COLUMNS}  # column -> {id: (array, codes)}
         self._small: dict[str, dict] = {name: {} for name in _STR_COLUMNS}  # column -> {IDs: codes}
         self._others_codes: dict[tuple, list] = {}  # the other vehicles' string values -> their codes
+        self._marks: list[tuple[int, int, float]] = []  # per step of this chunk: (first row, first host row, t)
+        self._last_labels: dict[str, tuple] = {}  # column -> (the Labels of the last call, their codes)
 
     def _new_buffers(self) -> None:
         # Fresh arrays for every chunk: the writer may keep the ones it was given (zero-copy arrow).
@@ -162,11 +167,17 @@ class LogRows:
         if not self.codes:
             return values if type(values) is np.ndarray else np.asarray(values, dtype=object)
         if type(values) is Labels:
+            last = self._last_labels.get(name)
+            if last is not None and last[0] is values:  # the same Labels as the step before (cosim.sumo.sensing)
+                return last[1]
             known = self._tables.get(name)
             if known is None or known[0] is not values.words or len(known[1]) < len(values.words):
                 table = self.vocab[name].codes(list(values.words))
                 self._tables[name] = known = (values.words, table)  # holds the words: their id stays unique
-            return known[1][values.codes]
+            codes = known[1][values.codes]
+            if not values.codes.flags.writeable:  # read-only codes cannot change: keep them for the next call
+                self._last_labels[name] = (values, codes)  # holds the Labels: its id stays unique
+            return codes
         frozen = isinstance(values, np.ndarray) and not values.flags.writeable
         if frozen:  # a read-only array passed before (the harness's constants) keeps its codes
             seen = self._seen[name].get(id(values))
@@ -195,7 +206,7 @@ class LogRows:
         `complete`.  `groups` pairs each group's slice of string positions with its HostStep, or with
         None for hosts that SUMO drives; `takeover` (bool per host, None: all False) is the log's
         takeover column (cosim.takeover)."""
-        others = snap.others if snap.others is not None else Others.empty()
+        others = snap.others if snap.others is not None else _NO_OTHERS
         n, m = self.n, others.m
         if self.buf is not None and self.used + n + m > self.capacity:
             self.flush()
@@ -209,21 +220,18 @@ class LogRows:
             rh, ro = slice(r0, r0 + n), slice(r0 + n, r0 + n + m)
         self.used = r0 + n + m
         b = self.buf
-        b["t"][r0:self.used] = snap.t
+        # t and the hosts' fixed columns (vehicle, role, string_pos, controller, v_set) are filled in
+        # once per chunk, by `_fill_steps`, from these marks
+        self._marks.append((r0, rh.start, snap.t))
         # --- hosts
-        b["vehicle"][rh] = self._host_codes["vehicle"]
-        b["role"][rh] = self._host_role
-        b["string_pos"][rh] = self.string_pos
-        b["controller"][rh] = self._host_codes["controller"]
         b["edge"][rh] = self._codes("edge", snap.edge)
         b["lane"][rh] = snap.lane
         b["x"][rh] = snap.x
         b["v"][rh] = snap.v
-        b["gap"][rh] = np.where(np.isfinite(snap.gap), snap.gap, np.nan)
+        b["gap"][rh] = snap.gap  # inf when none in range: NaN in the log (`_fill_steps`, once per chunk)
         b["leader"][rh] = self._codes("leader", snap.leader)
         b["v_leader"][rh] = snap.v_leader
         b["v_limit"][rh] = snap.v_limit
-        b["v_set"][rh] = self.v_set
         b["override"][rh] = override
         if takeover is not None:
             b["takeover"][rh] = takeover
@@ -280,9 +288,30 @@ class LogRows:
             b["jerk"][ro] = jerk_others
         self.pending = None
 
+    def _fill_steps(self) -> None:
+        """The columns left to the end of a chunk: t of every row, the hosts' fixed columns, and the
+        gap of no leader in range (inf from the sensors) as NaN."""
+        marks, self._marks = self._marks, []
+        if not marks:
+            return
+        b, u, n = self.buf, self.used, self.n
+        r0, h0, t = (np.array(x) for x in zip(*marks))
+        b["t"][:u] = np.repeat(t.astype(float), np.diff(np.append(r0, u)))
+        if n:
+            rows = (h0[:, None] + np.arange(n)).ravel()
+            k = len(marks)
+            b["vehicle"][rows] = np.tile(self._host_codes["vehicle"], k)
+            b["role"][rows] = self._host_role
+            b["string_pos"][rows] = np.tile(self.string_pos, k)
+            b["controller"][rows] = np.tile(self._host_codes["controller"], k)
+            b["v_set"][rows] = np.tile(self.v_set, k)
+        gap = b["gap"][:u]
+        gap[np.isinf(gap)] = np.nan
+
     def flush(self) -> None:
         """Hand the rows so far to the writer (rows still waiting for their acceleration keep NaN)."""
         if self.used:
+            self._fill_steps()
             u = self.used
             chunk = {name: arr[:u] for name, arr in self.buf.items()}
             for name in _STR_COLUMNS if self.codes else ():  # the words so far (a copy: the vocabulary grows on)
