@@ -15,7 +15,8 @@
 
 This module does not import libsumo; only the bridge does.  sumolib and sumo are imported lazily
 inside functions.  The module has no import-time side effects; its only module-level state is a memo of
-`netconvert --version` per binary (see :func:`_netconvert_version`).
+`netconvert --version` per binary (see :func:`_netconvert_version`), which is also kept on disk in
+the cache folder.
 """
 
 from __future__ import annotations
@@ -386,8 +387,28 @@ def _netconvert_version(exe: Path) -> str:
 
 @functools.lru_cache(maxsize=8)
 def _known_version(stamp: tuple[str, int, int, int]) -> str:
-    # the one memo of this module: an answer of netconvert, a pure function of its binary
-    return _ask_netconvert_version(Path(stamp[0]))
+    # the one memo of this module: an answer of netconvert, a pure function of its binary; also kept
+    # in the network cache (VERSION_FILE), as starting netconvert cost every run 0.1-0.2 s
+    path = cache_root() / VERSION_FILE
+    try:
+        known = json.loads(path.read_text(encoding="utf-8"))
+        if known.get("stamp") == list(stamp) and isinstance(known.get("version"), str):
+            return known["version"]
+    except (OSError, ValueError, AttributeError):
+        pass
+    version = _ask_netconvert_version(Path(stamp[0]))
+    try:  # atomically: a unique temporary file renamed onto it; a cache that cannot be written is no error
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{VERSION_FILE}.", dir=path.parent)
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            json.dump({"stamp": list(stamp), "version": version}, f)
+        os.replace(tmp, path)
+    except OSError:
+        pass
+    return version
+
+
+VERSION_FILE = "netconvert-version.json"  # in cache_root(): the last `netconvert --version` and its binary's stamp
 
 
 def _ask_netconvert_version(exe: Path) -> str:
