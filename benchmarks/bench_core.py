@@ -87,7 +87,7 @@ def one_cosim(controller: str, n: int, steps: int) -> dict:
         net = network("motorway", **LONG)
         t0, c0 = time.perf_counter(), time.process_time()
         cs = CoSimulation(sc, sc.variant("v"), Path(d) / "w", net=net)
-        writer = LogWriter(Path(d) / "log", formats=("parquet",))
+        writer = LogWriter(Path(d) / "log", formats=("parquet",), scratch=True)  # as a worker writes its part
         with SumoSession(sumo_args(sc, net, cs.additional_file())) as s:
             res = cs.run(s, writer)
         writer.close(complete=res.complete)
@@ -175,7 +175,7 @@ def bench_n1() -> list[tuple]:
         sc = load(ROOT / "scenarios" / "paper_fig5.toml")
         with tempfile.TemporaryDirectory() as d:
             cs = CoSimulation(sc, sc.variant("edacc"), Path(d) / "w")
-            writer = LogWriter(Path(d) / "log", formats=("parquet",))
+            writer = LogWriter(Path(d) / "log", formats=("parquet",), scratch=True)  # as a worker writes its part
             with SumoSession(sumo_args(sc, cs.net, cs.additional_file())) as s:
                 t0 = time.perf_counter()
                 res = cs.run(s, writer)

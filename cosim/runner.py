@@ -208,7 +208,7 @@ def run_variant_to_parquet(sc: Scenario, variant: str, part_dir: str, gui: bool 
     from .sumo.sumolog import LOG_NAME, read_warnings
 
     part = Path(part_dir)
-    writer = LogWriter(part, formats=("parquet",))
+    writer = LogWriter(part, formats=("parquet",), scratch=True)  # read back by the merge and the string metrics only
     acc = _summary_accumulator()(sc.step * sc.log_every, sc.step, warm_up=_warm_up(sc))
     events = EventDetector(variant)
     traffic = TrafficMetrics(sc.step * sc.log_every, all_traffic=sc.log_traffic == "all",

@@ -33,7 +33,8 @@ def merge_parts(parts: Sequence[Path], out_dir: Path, formats: Sequence[str] = (
     A part that does not exist is skipped (a variant that wrote no log).  `complete` is
     recorded in the parquet metadata.  The parts are left in place, except in the one-part
     parquet-only case, where the part itself is renamed into place (its own metadata must
-    then already say `complete`; the runner's workers write it so).  `writer_factory` is for
+    then already say `complete`; the runner's workers write it so, as a scratch file: lz4, no
+    dictionaries or statistics, cosim.results.writer.SCRATCH_OPTIONS; the same values).  `writer_factory` is for
     tests (a writer that fails like a full disk).
     """
     import pyarrow.parquet as pq

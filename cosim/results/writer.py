@@ -309,6 +309,14 @@ def fsync_dir(path: Path) -> None:
 # --------------------------------------------------------------------------- #
 
 
+# The parquet options of a scratch file (`LogWriter(..., scratch=True)`): a variant's part log, which
+# only the merge and the variant's string metrics read back, once each.  Measured (benchmarks/README.md,
+# third session; 90,300 rows of a 300-host string, CPU time): 0.24 us/row to write instead of 0.45
+# with the final log's zstd, dictionaries and column statistics, 13 % larger, and read back in 0.19
+# instead of 0.37 us/row.  Same columns, types and values.
+SCRATCH_OPTIONS = (("compression", "lz4"), ("use_dictionary", False), ("write_statistics", False))
+
+
 class LogWriter:
     """Stream the tidy log to ``out_dir/log.parquet`` and/or ``out_dir/log.csv``.
 
@@ -321,9 +329,13 @@ class LogWriter:
     it by an exception (``KeyboardInterrupt`` included) closes with
     ``complete=False`` -- the rows appended so far are still written and moved
     into place -- and re-raises.
+
+    ``scratch=True`` writes a file that only cosim reads back (:data:`SCRATCH_OPTIONS`:
+    faster to write and read, a little larger); the values are the same.
     """
 
-    def __init__(self, out_dir: Path, formats: Sequence[str] = ("parquet",), rows_per_group: int = 200_000):
+    def __init__(self, out_dir: Path, formats: Sequence[str] = ("parquet",), rows_per_group: int = 200_000, *,
+                 scratch: bool = False):
         if isinstance(formats, str):
             formats = (formats,)
         formats = tuple(formats)
@@ -357,12 +369,14 @@ class LogWriter:
         self._tmp = {f: self.out_dir / tmp_name(f) for f in self.formats}
         try:
             if "parquet" in self.formats:
-                # dictionary-encode the label columns only: float columns have
-                # too many distinct values, and trying costs time and space.
-                self._pq = pq.ParquetWriter(
-                    str(self._tmp["parquet"]), self.schema, compression="zstd",
-                    use_dictionary=[c.name for c in layout.COLUMNS if c.kind in (layout.STR, layout.INT)],
-                )
+                if scratch:  # a file only cosim reads back, once (a variant's part log): see SCRATCH_OPTIONS
+                    options = dict(SCRATCH_OPTIONS)
+                else:
+                    # dictionary-encode the label columns only: float columns have
+                    # too many distinct values, and trying costs time and space.
+                    options = dict(compression="zstd",
+                                   use_dictionary=[c.name for c in layout.COLUMNS if c.kind in (layout.STR, layout.INT)])
+                self._pq = pq.ParquetWriter(str(self._tmp["parquet"]), self.schema, **options)
             if "csv" in self.formats:
                 self._csv_file = open(self._tmp["csv"], "wb")
                 self._csv = pacsv.CSVWriter(
