@@ -161,6 +161,12 @@ def sense(suite, snap: Snapshot) -> Snapshot:
 
 def measurements(snap: Snapshot, hosts: slice, v_set: np.ndarray) -> Measurements:
     """The Measurements of the hosts `hosts` (a slice of string positions), with their set speeds (m/s)."""
+    if hosts.start == 0 and hosts.stop == snap.v.size and hosts.step is None:  # every host: no views needed
+        return Measurements(
+            v=snap.v, gap=snap.gap, v_leader=snap.v_leader, v_set=v_set, v_limit=snap.v_limit,
+            next_limit=snap.next_limit, next_limit_dist=snap.next_limit_dist, grade=snap.grade,
+            flat=snap.flat, set=snap.set, fault=snap.fault, new_target=snap.new_target,
+        )
     return Measurements(
         v=snap.v[hosts], gap=snap.gap[hosts], v_leader=snap.v_leader[hosts], v_set=v_set,
         v_limit=snap.v_limit[hosts], next_limit=snap.next_limit[hosts],
