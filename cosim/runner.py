@@ -229,7 +229,7 @@ def run_variant_to_parquet(sc: Scenario, variant: str, part_dir: str, gui: bool 
         writer.close(complete=bool(out["complete"]))
         hosts = out.get("hosts") or [f"host{i}" for i in range(sum(b.count for b in sc.variant(variant).blocks))]
         events.add_sumo(out["collisions"], out["teleport_list"], hosts)
-        events.write(part, complete=bool(out["complete"]))
+        events.write(part, complete=bool(out["complete"]), durable=False)  # a part: the merge writes the durable one
     out["summary"] = acc.finish(out["collisions"], out["teleports"], out["overrides"], bool(out["complete"]),
                                 warnings=[w.as_dict() for w in sc.warnings],
                                 sumo_warnings=read_warnings(part / LOG_NAME))

@@ -263,8 +263,8 @@ class EventDetector:
                 "host_teleports": sum(1 for t, h in sumo if t == "teleport" and h),
                 "background_teleports": sum(1 for t, h in sumo if t == "teleport" and not h)}
 
-    def write(self, out_dir: Path, *, complete: bool) -> Path:
-        return write_events(self.table(), out_dir, complete=complete)
+    def write(self, out_dir: Path, *, complete: bool, durable: bool = True) -> Path:
+        return write_events(self.table(), out_dir, complete=complete, durable=durable)
 
 
 def _arrow(kind: str):
@@ -279,8 +279,9 @@ def schema():
     return pa.schema([pa.field(n, _arrow(k), nullable=False, metadata={"unit": u}) for n, k, u, _ in EVENT_COLUMNS])
 
 
-def write_events(table, out_dir: Path, *, complete: bool) -> Path:
-    """Write `table` to ``out_dir/events.parquet`` atomically, with ``cosim.complete`` metadata."""
+def write_events(table, out_dir: Path, *, complete: bool, durable: bool = True) -> Path:
+    """Write `table` to ``out_dir/events.parquet`` atomically, with ``cosim.complete`` metadata;
+    `durable` False: without fsync (a variant's part, which the merge makes the durable file of)."""
     import pyarrow.parquet as pq
 
     from .writer import fsync_dir
@@ -291,11 +292,12 @@ def write_events(table, out_dir: Path, *, complete: bool) -> Path:
     table = table.replace_schema_metadata({COMPLETE_KEY: "true" if complete else "false"})
     try:
         pq.write_table(table, str(tmp), compression="zstd")
-        fd = os.open(tmp, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
+        if durable:
+            fd = os.open(tmp, os.O_RDONLY)
+            try:
+                os.fsync(fd)
+            finally:
+                os.close(fd)
         os.replace(tmp, final)
     except BaseException:
         try:
@@ -303,7 +305,8 @@ def write_events(table, out_dir: Path, *, complete: bool) -> Path:
         except FileNotFoundError:
             pass
         raise
-    fsync_dir(out_dir)
+    if durable:
+        fsync_dir(out_dir)
     return final
 
 

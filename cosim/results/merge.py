@@ -20,7 +20,7 @@ import os
 from collections.abc import Sequence
 from pathlib import Path
 
-from .writer import COMPLETE_KEY, LogWriter, final_name
+from .writer import COMPLETE_KEY, LogWriter, _fsync_file, final_name, fsync_dir
 
 BATCH_ROWS = 65_536  # rows read from a part at a time
 
@@ -46,7 +46,9 @@ def merge_parts(parts: Sequence[Path], out_dir: Path, formats: Sequence[str] = (
         meta = pq.ParquetFile(existing[0]).metadata.metadata or {}
         if meta.get(COMPLETE_KEY.encode()) == (b"true" if complete else b"false"):
             final = out_dir / final_name("parquet")
+            _fsync_file(existing[0])  # a worker's part is a scratch file, moved into place without fsync
             os.replace(existing[0], final)
+            fsync_dir(out_dir)
             return [final]
     w = writer_factory(out_dir, formats=formats, rows_per_group=rows_per_group)
     try:

@@ -331,7 +331,8 @@ class LogWriter:
     into place -- and re-raises.
 
     ``scratch=True`` writes a file that only cosim reads back (:data:`SCRATCH_OPTIONS`:
-    faster to write and read, a little larger); the values are the same.
+    faster to write and read, a little larger; moved into place without fsync, as the
+    file made from it is the durable one); the values are the same.
     """
 
     def __init__(self, out_dir: Path, formats: Sequence[str] = ("parquet",), rows_per_group: int = 200_000, *,
@@ -353,6 +354,7 @@ class LogWriter:
         self.formats: tuple[str, ...] = formats
         self.rows_per_group = int(rows_per_group)
         self.schema = arrow_schema()
+        self.scratch = bool(scratch)  # also: closed without fsync (the merge makes the durable file)
 
         self._batches: list[pa.RecordBatch] = []
         self._buffered = 0
@@ -513,11 +515,12 @@ class LogWriter:
             paths = []
             for f in self.formats:
                 tmp, final = self._tmp[f], self.out_dir / final_name(f)
-                if f == "parquet":
+                if f == "parquet" and not self.scratch:
                     _fsync_file(tmp)
                 os.replace(tmp, final)
                 paths.append(final)
-            fsync_dir(self.out_dir)
+            if not self.scratch:
+                fsync_dir(self.out_dir)
         except BaseException:
             self._abort()
             raise
