@@ -165,6 +165,12 @@ def bench_n1() -> list[tuple]:
                 spent[key] += time.perf_counter() - t
         return wrapper
 
+    import importlib
+
+    from cosim.runner import WORKER_MODULES
+
+    for m in WORKER_MODULES:  # what a worker has imported before it starts (pyarrow.compute: the writer's casts)
+        importlib.import_module(m)
     patches = [(hosts.HostGroup, "step", "control"), (logrows.LogRows, "record", "log"),
                (logrows.LogRows, "complete", "log"), (logrows.LogRows, "flush", "log"),
                (logrows.Motion, "advance", "log"), (logrows.Motion, "track", "log")]
