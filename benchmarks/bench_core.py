@@ -89,7 +89,7 @@ def one_cosim(controller: str, n: int, steps: int) -> dict:
         net = network("motorway", **LONG)
         t0, c0 = time.perf_counter(), time.process_time()
         cs = CoSimulation(sc, sc.variant("v"), Path(d) / "w", net=net)
-        writer = LogWriter(Path(d) / "log", formats=("parquet",))
+        writer = LogWriter(Path(d) / "log", formats=("parquet",), scratch=True)  # as a worker writes its part
         with SumoSession(sumo_args(sc, net, cs.additional_file())) as s:
             res = cs.run(s, writer)
         writer.close(complete=res.complete)
@@ -173,6 +173,12 @@ def bench_n1(clock: str = "wall") -> list[tuple]:
                 spent[key] += now() - t
         return wrapper
 
+    import importlib
+
+    from cosim.runner import WORKER_MODULES
+
+    for m in WORKER_MODULES:  # what a worker has imported before it starts (pyarrow.compute: the writer's casts)
+        importlib.import_module(m)
     sc = load(ROOT / "scenarios" / "paper_fig5.toml")
     # the kernels loaded first (before the timers go in), as `cosim run` does in its parent before
     # the workers start (cosim.runner.warm_kernels); reported apart: a one-off per process
@@ -188,7 +194,7 @@ def bench_n1(clock: str = "wall") -> list[tuple]:
     try:
         with tempfile.TemporaryDirectory() as d:
             cs = CoSimulation(sc, sc.variant("edacc"), Path(d) / "w")
-            writer = LogWriter(Path(d) / "log", formats=("parquet",))
+            writer = LogWriter(Path(d) / "log", formats=("parquet",), scratch=True)  # as a worker writes its part
             with SumoSession(sumo_args(sc, cs.net, cs.additional_file())) as s:
                 t0 = now()
                 res = cs.run(s, writer)

@@ -47,8 +47,12 @@ from .scenario.model import Scenario, resolved_toml
 PARTS = ".parts"  # in the run's work folder: one sub-folder per variant
 # What a worker imports; with fork the parent imports it once, before the workers start.  None of
 # them imports pandas, which neither the parent nor a worker needs.
-WORKER_MODULES = ("numpy", "pyarrow", "pyarrow.parquet", "cosim.results.writer", "cosim.results.summary",
-                  "cosim.sumo.bridge")
+# pyarrow.compute (Array.cast imports it: the writer's string columns, the merge) and the result
+# modules each worker and then the parent import anyway: once, before the fork, instead of in each
+# worker (0.05-0.1 s each, in every worker's start-up).
+WORKER_MODULES = ("numpy", "pyarrow", "pyarrow.parquet", "pyarrow.compute", "cosim.results.writer",
+                  "cosim.results.summary", "cosim.results.events", "cosim.results.comparison",
+                  "cosim.results.string_summary", "cosim.analysis.string_stability", "cosim.sumo.bridge")
 
 
 def _summary_accumulator():
@@ -104,10 +108,10 @@ def warm_kernels(sc: Scenario, names: Sequence[str]) -> None:
 
 
 class _RefuseScipy:
-    """A meta-path finder that lets no scipy module be imported (see _scipy_deferred)."""
+    """A meta-path finder that lets no scipy.linalg module be imported (see _scipy_deferred)."""
 
     def find_spec(self, name, path=None, target=None):
-        if name == "scipy" or name.startswith("scipy."):
+        if name == "scipy.linalg" or name.startswith("scipy.linalg."):
             raise ModuleNotFoundError(f"{name} is deferred while numba loads cosim's kernels", name=name)
         return None
 
@@ -117,11 +121,14 @@ def _scipy_deferred():
     """Load numba without its BLAS probe.  When numba loads its array registries (at the first
     kernel call) it imports scipy.linalg to see whether a BLAS is there: about 0.13 CPU-s of the
     parent's start-up (scipy.linalg, numpy.f2py), for a flag that only np.correlate/np.convolve
-    read, and cosim's kernels call neither (nor anything of np.linalg).  Inside the block scipy
+    read, and cosim's kernels call neither (nor anything of np.linalg).  Inside the block scipy.linalg
     cannot be imported; afterwards numba's flag is set as the probe would have set it (scipy
     installed or not), so compiled code behaves as before and np.dot/np.linalg still import
-    scipy when they compile.  Without effect when scipy or numba's registries are loaded already."""
-    if "scipy" in sys.modules or "numba.np.arraymath" in sys.modules:
+    scipy when they compile.  Without effect when scipy.linalg or numba's registries are loaded already
+    (numba's own import loads the top-level scipy package for a version check; until the fix of the
+    third session that disabled this deferral, measured 0.13-0.25 s of the parent's start-up)."""
+    # numba's own import loads the top-level scipy package (a version check) but not scipy.linalg
+    if "scipy.linalg" in sys.modules or "numba.np.arraymath" in sys.modules:
         yield
         return
     finder = _RefuseScipy()
@@ -203,7 +210,7 @@ def run_variant_to_parquet(sc: Scenario, variant: str, part_dir: str, gui: bool 
     from .sumo.sumolog import LOG_NAME, read_warnings
 
     part = Path(part_dir)
-    writer = LogWriter(part, formats=("parquet",))
+    writer = LogWriter(part, formats=("parquet",), scratch=True)  # read back by the merge and the string metrics only
     acc = _summary_accumulator()(sc.step * sc.log_every, sc.step, warm_up=_warm_up(sc))
     events = EventDetector(variant)
     traffic = TrafficMetrics(sc.step * sc.log_every, all_traffic=sc.log_traffic == "all",
@@ -224,7 +231,7 @@ def run_variant_to_parquet(sc: Scenario, variant: str, part_dir: str, gui: bool 
         writer.close(complete=bool(out["complete"]))
         hosts = out.get("hosts") or [f"host{i}" for i in range(sum(b.count for b in sc.variant(variant).blocks))]
         events.add_sumo(out["collisions"], out["teleport_list"], hosts, arrivals=out["arrivals"])
-        events.write(part, complete=bool(out["complete"]))
+        events.write(part, complete=bool(out["complete"]), durable=False)  # a part: the merge writes the durable one
     out["summary"] = acc.finish(out["collisions"], out["teleports"], out["overrides"], bool(out["complete"]),
                                 warnings=[w.as_dict() for w in sc.warnings],
                                 sumo_warnings=read_warnings(part / LOG_NAME))

@@ -20,7 +20,7 @@ import os
 from collections.abc import Sequence
 from pathlib import Path
 
-from .writer import COMPLETE_KEY, LogWriter, final_name
+from .writer import COMPLETE_KEY, LogWriter, _fsync_file, final_name, fsync_dir
 
 BATCH_ROWS = 65_536  # rows read from a part at a time
 
@@ -33,7 +33,8 @@ def merge_parts(parts: Sequence[Path], out_dir: Path, formats: Sequence[str] = (
     A part that does not exist is skipped (a variant that wrote no log).  `complete` is
     recorded in the parquet metadata.  The parts are left in place, except in the one-part
     parquet-only case, where the part itself is renamed into place (its own metadata must
-    then already say `complete`; the runner's workers write it so).  `writer_factory` is for
+    then already say `complete`; the runner's workers write it so, as a scratch file: lz4, no
+    dictionaries or statistics, cosim.results.writer.SCRATCH_OPTIONS; the same values).  `writer_factory` is for
     tests (a writer that fails like a full disk).
     """
     import pyarrow.parquet as pq
@@ -45,7 +46,9 @@ def merge_parts(parts: Sequence[Path], out_dir: Path, formats: Sequence[str] = (
         meta = pq.ParquetFile(existing[0]).metadata.metadata or {}
         if meta.get(COMPLETE_KEY.encode()) == (b"true" if complete else b"false"):
             final = out_dir / final_name("parquet")
+            _fsync_file(existing[0])  # a worker's part is a scratch file, moved into place without fsync
             os.replace(existing[0], final)
+            fsync_dir(out_dir)
             return [final]
     w = writer_factory(out_dir, formats=formats, rows_per_group=rows_per_group)
     try:

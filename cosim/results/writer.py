@@ -309,6 +309,14 @@ def fsync_dir(path: Path) -> None:
 # --------------------------------------------------------------------------- #
 
 
+# The parquet options of a scratch file (`LogWriter(..., scratch=True)`): a variant's part log, which
+# only the merge and the variant's string metrics read back, once each.  Measured (benchmarks/README.md,
+# third session; 90,300 rows of a 300-host string, CPU time): 0.24 us/row to write instead of 0.45
+# with the final log's zstd, dictionaries and column statistics, 13 % larger, and read back in 0.19
+# instead of 0.37 us/row.  Same columns, types and values.
+SCRATCH_OPTIONS = (("compression", "lz4"), ("use_dictionary", False), ("write_statistics", False))
+
+
 class LogWriter:
     """Stream the tidy log to ``out_dir/log.parquet`` and/or ``out_dir/log.csv``.
 
@@ -321,9 +329,14 @@ class LogWriter:
     it by an exception (``KeyboardInterrupt`` included) closes with
     ``complete=False`` -- the rows appended so far are still written and moved
     into place -- and re-raises.
+
+    ``scratch=True`` writes a file that only cosim reads back (:data:`SCRATCH_OPTIONS`:
+    faster to write and read, a little larger; moved into place without fsync, as the
+    file made from it is the durable one); the values are the same.
     """
 
-    def __init__(self, out_dir: Path, formats: Sequence[str] = ("parquet",), rows_per_group: int = 200_000):
+    def __init__(self, out_dir: Path, formats: Sequence[str] = ("parquet",), rows_per_group: int = 200_000, *,
+                 scratch: bool = False):
         if isinstance(formats, str):
             formats = (formats,)
         formats = tuple(formats)
@@ -341,6 +354,7 @@ class LogWriter:
         self.formats: tuple[str, ...] = formats
         self.rows_per_group = int(rows_per_group)
         self.schema = arrow_schema()
+        self.scratch = bool(scratch)  # also: closed without fsync (the merge makes the durable file)
 
         self._batches: list[pa.RecordBatch] = []
         self._buffered = 0
@@ -357,12 +371,14 @@ class LogWriter:
         self._tmp = {f: self.out_dir / tmp_name(f) for f in self.formats}
         try:
             if "parquet" in self.formats:
-                # dictionary-encode the label columns only: float columns have
-                # too many distinct values, and trying costs time and space.
-                self._pq = pq.ParquetWriter(
-                    str(self._tmp["parquet"]), self.schema, compression="zstd",
-                    use_dictionary=[c.name for c in layout.COLUMNS if c.kind in (layout.STR, layout.INT)],
-                )
+                if scratch:  # a file only cosim reads back, once (a variant's part log): see SCRATCH_OPTIONS
+                    options = dict(SCRATCH_OPTIONS)
+                else:
+                    # dictionary-encode the label columns only: float columns have
+                    # too many distinct values, and trying costs time and space.
+                    options = dict(compression="zstd",
+                                   use_dictionary=[c.name for c in layout.COLUMNS if c.kind in (layout.STR, layout.INT)])
+                self._pq = pq.ParquetWriter(str(self._tmp["parquet"]), self.schema, **options)
             if "csv" in self.formats:
                 self._csv_file = open(self._tmp["csv"], "wb")
                 self._csv = pacsv.CSVWriter(
@@ -499,11 +515,12 @@ class LogWriter:
             paths = []
             for f in self.formats:
                 tmp, final = self._tmp[f], self.out_dir / final_name(f)
-                if f == "parquet":
+                if f == "parquet" and not self.scratch:
                     _fsync_file(tmp)
                 os.replace(tmp, final)
                 paths.append(final)
-            fsync_dir(self.out_dir)
+            if not self.scratch:
+                fsync_dir(self.out_dir)
         except BaseException:
             self._abort()
             raise
