@@ -555,3 +555,35 @@ range = {start = 0.8, stop = 1.5, step = 0.1}
         assert (now.st_ino, now.st_mtime_ns) == (st.st_ino, st.st_mtime_ns)
     completions = [json.loads(ln)["run"] for ln in journal.read_text().splitlines() if '"complete"' in ln]
     assert sorted(completions) == sorted(tab["run_id"])  # each run completed exactly once
+
+
+def test_shipped_headway_lag_crosses_one_as_docs_sweeps_says(tmp_path):
+    """docs/sweeps.md: the worst ratio crosses 1 between h = 0.6 and 0.8 s for tau = 0.3 s and between
+    1.4 and 1.6 s for tau = 0.8 s (at or below h = 2 tau). That needs the ideal radar of the analytic
+    boundary: with the nominal radar (latency, filter) tau = 0.8 never got below 1 (1.12 at h = 1.6)."""
+    root = Path(__file__).resolve().parents[1]
+    shipped = root / "scenarios" / "sweeps" / "headway_lag_base.toml"
+    (tmp_path / "base.toml").write_text(shipped.read_text())
+    f = sweep_file(tmp_path, """
+[[param]]
+key = "variants.edacc.params.time_headway"
+name = "h"
+values = [0.6, 0.8, 1.4, 1.6]
+group = "h"
+[[param]]
+key = "lead.gap"
+name = "lead_gap"
+values = [20.0, 25.0, 40.0, 45.0]
+group = "h"
+[[param]]
+key = "hosts.tau"
+name = "tau"
+values = [0.3, 0.8]
+""")
+    # 8 runs, of which four bracket the two crossings
+    p = cosim("sweep", f, "--out", tmp_path / "o", "--quiet", "--workers", "1")
+    assert p.returncode == 0, p.stderr
+    t = pd.read_parquet(tmp_path / "o" / "sweep.parquet")
+    r = {(row.h, row.tau): row["variants.edacc.string.worst.accel_l2_ratio"] for _, row in t.iterrows()}
+    assert r[(0.6, 0.3)] > 1.0 > r[(0.8, 0.3)]
+    assert r[(1.4, 0.8)] > 1.0 > r[(1.6, 0.8)]
