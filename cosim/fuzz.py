@@ -428,6 +428,11 @@ def main(argv: list[str] | None = None) -> int:
     if a.out.exists() and not a.out.is_dir():
         print(f"error: --out {a.out}: exists and is not a folder", file=sys.stderr)
         return 2
+    try:
+        import hypothesis  # noqa: F401  (an optional dependency: the fuzz extra)
+    except ImportError:
+        print("error: python -m cosim.fuzz: needs Hypothesis (pip install 'cosim[fuzz]')", file=sys.stderr)
+        return 2
     known = () if a.no_known else KNOWN_DEFECTS
     found = []
     for world, n in (("harness", a.examples), ("sumo", a.sumo)):

@@ -199,3 +199,19 @@ def test_cli_bad_arguments_exit_2(tmp_path):
                  ["--examples", "1", "--out", str(tmp_path), "--duration", "inf"]):
         p = subprocess.run([sys.executable, "-m", "cosim.fuzz", *args], capture_output=True, text=True)
         assert p.returncode == 2 and p.stderr.startswith("error: ") and "Traceback" not in p.stderr
+
+
+def test_cli_without_hypothesis_names_the_extra_exit_2(tmp_path):
+    """A regular install has no Hypothesis: one line naming the extra, exit 2, no traceback."""
+    block = ("import sys\n"
+             "class Block:\n"
+             "    def find_spec(self, name, path=None, target=None):\n"
+             "        if name.split('.')[0] == 'hypothesis':\n"
+             "            raise ModuleNotFoundError(\"No module named 'hypothesis'\")\n"
+             "sys.meta_path.insert(0, Block())\n"
+             "from cosim.fuzz import main\n"
+             f"sys.exit(main(['--examples', '1', '--out', {str(tmp_path / 'o')!r}]))\n")
+    p = subprocess.run([sys.executable, "-c", block], capture_output=True, text=True)
+    assert p.returncode == 2, p.stderr
+    assert p.stderr.strip().splitlines() == ["error: python -m cosim.fuzz: needs Hypothesis (pip install 'cosim[fuzz]')"]
+    assert not (tmp_path / "o").exists()
