@@ -63,6 +63,30 @@ def _load(path: str, quiet: bool = False):
     return sc
 
 
+def gui_problem(env=None, platform: str | None = None, home: Path | None = None) -> str | None:
+    """Why `--gui` cannot work here, or None: sumo-gui must be in the SUMO installation, traci
+    importable, and (but on Windows) an X display named by DISPLAY (sumo-gui is an X11/FOX program;
+    under Wayland it runs on XWayland, which sets DISPLAY).  Checked before a run starts: without it
+    traci retried the start about 60 times and left a partial results folder."""
+    import importlib.util
+    import os
+
+    env = os.environ if env is None else env
+    platform = sys.platform if platform is None else platform
+    if home is None:
+        from .road import sumo_home
+
+        home = sumo_home()
+    exe = home / "bin" / ("sumo-gui.exe" if platform == "win32" else "sumo-gui")
+    if not exe.is_file():
+        return f"sumo-gui is not in the SUMO installation ({exe} missing)"
+    if importlib.util.find_spec("traci") is None:
+        return "needs traci (pip install traci) to drive sumo-gui"
+    if platform != "win32" and not env.get("DISPLAY"):
+        return "sumo-gui needs a display, and DISPLAY is not set (run without --gui, or under X/xvfb-run)"
+    return None
+
+
 def cmd_run(a) -> int:
     from .outdir import OutputError
     from .runner import RunIOError, run_scenario
@@ -75,6 +99,10 @@ def cmd_run(a) -> int:
             return _err(f"{path}: --variant {v}: no such variant; the scenario has {', '.join(known)}")
     if a.jobs is not None and a.jobs < 1:
         return _err(f"{path}: --jobs {a.jobs}: must be at least 1")
+    if a.gui:
+        problem = gui_problem()
+        if problem is not None:
+            return _err(f"{path}: --gui: {problem}")
     out = Path(a.out) if a.out else Path("results") / sc.name
     formats = {"parquet": ("parquet",), "csv": ("csv",), "both": ("parquet", "csv")}[a.format]
     try:
