@@ -198,12 +198,17 @@ def cmd_plot(a) -> int:
 
 
 def cmd_scenarios(a) -> int:
-    from .resources import shipped_scenarios
+    from .resources import shipped_scenarios, shipped_sweeps
 
-    shipped = shipped_scenarios()
-    width = max((len(n) for n in shipped), default=0)
+    shipped, sweeps = shipped_scenarios(), shipped_sweeps()
+    width = max((len(n) for n in [*shipped, *sweeps]), default=0)
     for name, s in shipped.items():
         print(f"{name:<{width}}  {s.description}".rstrip())
+    if sweeps:
+        print()
+        print("Sweeps (cosim sweep NAME):")
+        for name, s in sweeps.items():
+            print(f"{name:<{width}}  {s.description}".rstrip())
     return 0
 
 
@@ -252,8 +257,9 @@ def parser() -> argparse.ArgumentParser:
     v.add_argument("scenario", help="scenario TOML file, or the name of a shipped one")
     v.set_defaults(func=cmd_validate)
 
-    sl = sub.add_parser("scenarios", help="list the shipped scenarios",
-                        description="List the shipped scenarios (run one with `cosim run NAME`).")
+    sl = sub.add_parser("scenarios", help="list the shipped scenarios and sweeps",
+                        description="List the shipped scenarios (run one with `cosim run NAME`) and sweeps "
+                                    "(`cosim sweep NAME`).")
     sl.set_defaults(func=cmd_scenarios)
 
     n = sub.add_parser("networks", help="list the road networks", description="List networks: length, lanes, limits.")

@@ -3,6 +3,7 @@
     from cosim.resources import data_dir, shipped_scenarios
     data_dir("sumo_networks") / "motorway" / "motorway.edg.xml"
     shipped_scenarios()["paper_fig5"]        # Path of scenarios/paper_fig5.toml
+    shipped_sweeps()["headway_lag"]          # Path of scenarios/sweeps/headway_lag.toml
 
 Both folders live at the top of the repository (``sumo_networks/``, ``scenarios/``).  A wheel
 carries them as package data under ``cosim/_data/`` (pyproject.toml maps them there), found
@@ -74,5 +75,24 @@ def shipped_scenarios() -> dict[str, ShippedScenario]:
                 desc = tomllib.load(f).get("scenario", {}).get("description", "")
         except (OSError, tomllib.TOMLDecodeError, AttributeError):
             desc = ""
+        out[path.stem] = ShippedScenario(path.stem, path, desc if isinstance(desc, str) else "")
+    return out
+
+
+def shipped_sweeps() -> dict[str, ShippedScenario]:
+    """Every shipped sweep file by name (`cosim sweep NAME`), sorted by name: the files of
+    scenarios/sweeps/ with a [sweep] table (their base scenarios beside them are left out), with
+    [sweep] description.  Like shipped_scenarios, no validation; an unreadable file is left out,
+    since it cannot be told from a base scenario."""
+    out = {}
+    for path in sorted((data_dir("scenarios") / "sweeps").glob("*.toml")):
+        try:
+            with path.open("rb") as f:
+                table = tomllib.load(f).get("sweep")
+        except (OSError, tomllib.TOMLDecodeError):
+            continue
+        if not isinstance(table, dict):
+            continue
+        desc = table.get("description", "")
         out[path.stem] = ShippedScenario(path.stem, path, desc if isinstance(desc, str) else "")
     return out

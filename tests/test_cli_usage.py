@@ -36,3 +36,22 @@ def test_gui_problem_names_each_missing_piece(tmp_path):
     assert "DISPLAY is not set" in gui_problem({"DISPLAY": ""}, "darwin", home)
     (home / "bin" / "sumo-gui.exe").write_text("")
     assert gui_problem({}, "win32", home) is None  # no X display on Windows
+
+
+def test_shipped_sweeps_by_name_and_listed(tmp_path):
+    from cosim.resources import data_dir, shipped_sweeps
+
+    sweeps = shipped_sweeps()
+    on_disk = {p.stem for p in (data_dir("scenarios") / "sweeps").glob("*.toml") if "[sweep]" in p.read_text()}
+    assert set(sweeps) == on_disk and "headway_lag" in sweeps and "headway_lag_base" not in sweeps
+    p = cosim("sweep", "headway_lag", "--dry-run", cwd=tmp_path)
+    assert p.returncode == 0 and "18 run(s)" in p.stdout, p.stderr
+    p = cosim("sweep", "no_such_sweep", "--dry-run", cwd=tmp_path)
+    assert p.returncode == 2 and p.stderr.strip().splitlines() == [
+        "error: no_such_sweep: no such file, and no shipped sweep of that name (shipped: "
+        + ", ".join(sweeps) + ")"]
+    p = cosim("scenarios", cwd=tmp_path)
+    listing = p.stdout.split("Sweeps (cosim sweep NAME):\n")
+    assert p.returncode == 0 and len(listing) == 2
+    assert "paper_fig5" in listing[0] and "headway_lag" not in listing[0]
+    assert [line.split()[0] for line in listing[1].strip().splitlines()] == list(sweeps)

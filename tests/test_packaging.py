@@ -84,6 +84,9 @@ def test_wheel_runs_a_shipped_scenario_from_an_empty_folder(tmp_path):
     assert Path(r.stdout.strip()).is_relative_to(site), r.stdout
     r = cosim("scenarios")
     assert r.returncode == 0 and "paper_fig5" in r.stdout, r.stderr
+    assert "Sweeps (cosim sweep NAME):" in r.stdout and "headway_lag " in r.stdout
+    r = cosim("sweep", "headway_lag", "--dry-run")  # a shipped sweep by name, its base beside it
+    assert r.returncode == 0 and "18 run(s)" in r.stdout, r.stderr
     r = cosim("run", "paper_fig5", "--quiet")
     assert r.returncode == 0, r.stderr
     out = empty / "results" / "paper_fig5"

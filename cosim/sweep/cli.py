@@ -28,7 +28,7 @@ def register(sub) -> None:
     s = sub.add_parser("sweep", help="run a parameter sweep",
                        description="Run every combination of a sweep file's parameters into one partitioned "
                                    "parquet dataset (docs/sweeps.md).")
-    s.add_argument("sweep", help="sweep TOML file")
+    s.add_argument("sweep", help="sweep TOML file, or the name of a shipped one (cosim scenarios)")
     s.add_argument("--out", help="results folder (default: results/<sweep name>/)")
     s.add_argument("--dry-run", action="store_true", help="validate and list the runs; run nothing")
     s.add_argument("--workers", type=int, default=None, help="parallel SUMO processes (default: the cores)")
@@ -54,6 +54,25 @@ def register(sub) -> None:
     p.set_defaults(func=cmd_sweep_plot)
 
 
+def sweep_file(arg: str) -> str:
+    """A sweep argument is a file, or the name of a shipped sweep (scenarios/sweeps/NAME.toml,
+    listed by `cosim scenarios`).  A name that is neither is an error naming the shipped ones."""
+    p = Path(arg)
+    if p.is_file() or (arg.endswith(".toml") and ("/" in arg or "\\" in arg)):
+        return arg
+    from ..resources import shipped_sweeps
+
+    shipped = shipped_sweeps()
+    hit = shipped.get(arg.removesuffix(".toml"))
+    if hit is not None:
+        return str(hit.path)
+    if p.exists() or arg.endswith(".toml"):  # a folder, or a file name: the loader says what it is
+        return arg
+    from ..scenario.schema import ScenarioError
+
+    raise ScenarioError(arg, "", f"no such file, and no shipped sweep of that name (shipped: {', '.join(shipped)})")
+
+
 def cmd_sweep(a) -> int:
     from ..scenario.schema import ScenarioError
     from .driver import SweepFolderError, run_sweep
@@ -61,6 +80,7 @@ def cmd_sweep(a) -> int:
     from .expand import SweepProblems, base_document, base_seed, build_runs, describe
     from .spec import load_sweep, resolved_toml
 
+    a.sweep = sweep_file(a.sweep)
     if a.workers is not None and a.workers < 1:
         return _err(f"{a.sweep}: --workers: must be >= 1, got {a.workers}")
     if a.executor == "dask" and not a.scheduler:
