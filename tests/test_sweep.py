@@ -587,3 +587,24 @@ values = [0.3, 0.8]
     r = {(row.h, row.tau): row["variants.edacc.string.worst.accel_l2_ratio"] for _, row in t.iterrows()}
     assert r[(0.6, 0.3)] > 1.0 > r[(0.8, 0.3)]
     assert r[(1.4, 0.8)] > 1.0 > r[(1.6, 0.8)]
+
+
+def test_a_typo_in_a_param_key_is_one_line_naming_the_param(tmp_path):
+    base(tmp_path)
+    for typo, name, said in (("hosts.taus", "tau", "unknown key (did you mean 'tau'?)"),
+                             ("lead.profile[*].speeed", "ps", "unknown key (did you mean 'speed'?)"),
+                             ("variants.*.params.time_headwy", "h", "unknown controller parameter")):
+        f = sweep_file(tmp_path, f"""
+[[param]]
+key = "scenario.duration"
+values = [2.0, 3.0, 4.0]
+[[param]]
+key = "{typo}"
+name = "{name}"
+values = [0.3, 0.5]
+""")
+        p = cosim("sweep", f, "--dry-run")
+        assert p.returncode == 2 and "Traceback" not in p.stderr
+        lines = p.stderr.strip().splitlines()  # 6 runs with the same problem: one line, not 6
+        assert len(lines) == 1, lines
+        assert lines[0].startswith(f"error: {f}: param[1].key: '{typo}': {said}"), lines[0]

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import copy
 import itertools
+import re
 import tomllib
 from dataclasses import dataclass
 from typing import Any
@@ -168,15 +169,11 @@ def build_runs(sw: Sweep, doc: dict[str, Any] | None = None) -> list[Run]:
     doc = base_document(sw) if doc is None else doc
     pts = points(sw, base_seed(sw, doc))
     runs: list[Run] = []
-    problems: list[str] = []
-    n_problems = 0
+    failures: list[tuple[Point, str, str, str]] = []  # (point, run id, key, problem)
     seen: dict[str, int] = {}
 
     def problem(p: Point, rid: str, key: str, what: str) -> None:
-        nonlocal n_problems
-        n_problems += 1
-        if len(problems) < MAX_PROBLEM_LINES:
-            problems.append(f"{sw.path}: run {p.index} ({rid}): {key + ': ' if key else ''}{what}")
+        failures.append((p, rid, key, what))
 
     for p in pts:
         try:
@@ -201,9 +198,36 @@ def build_runs(sw: Sweep, doc: dict[str, Any] | None = None) -> list[Run]:
             problem(p, rid, e.key, e.problem)
             continue
         runs.append(Run(p.index, rid, p.values, sc, resolved))
-    if n_problems:
-        raise SweepProblems(problems, n_problems)
+    if failures:
+        lines = problem_lines(sw, failures, len(pts))
+        raise SweepProblems(lines[:MAX_PROBLEM_LINES], len(lines))
     return runs
+
+
+def _key_pattern(key: str) -> re.Pattern:
+    """A parameter key as a pattern of the concrete keys it sets: `*` one table key, `[*]` any index."""
+    pat = re.escape(key).replace(r"\[\*\]", r"\[\d+\]").replace(r"\*", r"[^.\[\]]+")
+    return re.compile(pat)
+
+
+def problem_lines(sw: Sweep, failures: list[tuple[Point, str, str, str]], n_points: int) -> list[str]:
+    """One line per bad run, `FILE: run I (ID): KEY: PROBLEM`; but a problem that every run has alike
+    (the same key and text: a typo in a parameter's key, a bad base scenario) is said once, naming
+    the parameter when the key is one a parameter sets: `FILE: param[N].key: 'KEY': PROBLEM`."""
+    counts: dict[tuple[str, str], int] = {}
+    for _, _, key, what in failures:
+        counts[(key, what)] = counts.get((key, what), 0) + 1
+    common = [kw for kw, n in counts.items() if n == n_points and n_points > 1]
+    lines = []
+    for key, what in common:
+        i = next((i for i, prm in enumerate(sw.params) if key and _key_pattern(prm.key).fullmatch(key)), None)
+        if i is not None:
+            lines.append(f"{sw.path}: param[{i}].key: {sw.params[i].key!r}: {what}")
+        else:
+            lines.append(f"{sw.path}: every run ({n_points}): {key + ': ' if key else ''}{what}")
+    lines += [f"{sw.path}: run {p.index} ({rid}): {key + ': ' if key else ''}{what}"
+              for p, rid, key, what in failures if (key, what) not in common]
+    return lines
 
 
 def describe(sw: Sweep, runs: list[Run]) -> str:
