@@ -166,6 +166,19 @@ def _report(summary: dict, out: Path) -> str:
     return "\n".join(lines)
 
 
+def _plot_title(d: Path) -> str:
+    """The title `cosim run` gave the plots, "NAME: DESCRIPTION" from the folder's scenario.toml;
+    the folder's name when that cannot be read."""
+    import tomllib
+
+    try:
+        sc = tomllib.loads((d / "scenario.toml").read_text(encoding="utf-8")).get("scenario", {})
+        name, desc = str(sc.get("name", "")), str(sc.get("description", ""))
+    except (OSError, ValueError, AttributeError):
+        name = desc = ""
+    return f"{name}: {desc}".strip(": ") or d.resolve().name
+
+
 def cmd_plot(a) -> int:
     import pyarrow as pa
 
@@ -183,14 +196,14 @@ def cmd_plot(a) -> int:
         return _err(f"{d}: no {final_name('parquet')} or {final_name('csv')} here")
     except (OSError, ValueError, pa.ArrowException) as e:
         return _err(f"{d}: the log cannot be read: {_short(e)}")
-    from .results.plots import plot_all
+    from .results.plots import plot_run
 
     summary = None
     try:
         summary = json.loads((d / "summary.json").read_text(encoding="utf-8"))
     except (OSError, ValueError):
         pass  # the figures then take collisions and completeness from the log alone
-    paths = plot_all(d, df, d.resolve().name, summary=summary if isinstance(summary, dict) else None)
+    paths = plot_run(d, df, _plot_title(d), summary=summary if isinstance(summary, dict) else None)
     add_to_marker(d, [p.name for p in paths])
     for p in paths:
         print(p)
@@ -242,14 +255,20 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--overwrite", action="store_true",
                    help="replace the results of an earlier run in --out (only once this run succeeds)")
     r.add_argument("--variant", action="append", metavar="NAME", help="run only this variant (repeatable)")
-    r.add_argument("--format", choices=("parquet", "csv", "both"), default="parquet", help="log format")
-    r.add_argument("--plot", action=argparse.BooleanOptionalAction, default=True, help="write speed.png, gap.png")
+    r.add_argument("--format", choices=("parquet", "csv", "both"), default="parquet",
+                   help="log format: log.parquet, log.csv or both (default: parquet)")
+    r.add_argument("--plot", action=argparse.BooleanOptionalAction, default=True,
+                   help="write the plots: speed, gap, accel, summary.png, and as the run has them peak_deviation, "
+                        "space_time_<variant>, comparison.png (default: --plot; redraw later with cosim plot)")
     r.add_argument("--quiet", action="store_true", help="no progress on stderr, no report")
     r.add_argument("--gui", action="store_true", help="watch the run in sumo-gui (one variant at a time)")
     r.add_argument("--jobs", type=int, default=None, help="parallel SUMO processes (default: cores)")
     r.set_defaults(func=cmd_run)
 
-    pl = sub.add_parser("plot", help="plot a results folder", description="Redraw speed.png and gap.png.")
+    pl = sub.add_parser("plot", help="plot a results folder",
+                        description="Redraw every plot a run draws (speed, gap, accel, summary.png, and as the "
+                                    "run has them peak_deviation, space_time_<variant>, comparison.png), e.g. "
+                                    "after cosim run --no-plot.")
     pl.add_argument("dir", help="results folder of cosim run")
     pl.set_defaults(func=cmd_plot)
 

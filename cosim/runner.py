@@ -452,28 +452,14 @@ def _write_results(sc: Scenario, names: list[str], results: dict[str, Finished],
 def _plot(sc: Scenario, work: Path, summary: dict) -> list[str]:
     """The plots' file names.  A plot that fails for another reason than I/O costs a warning,
     never the run's results."""
-    from .results.plots import plot_all
+    from .results.plots import plot_run
     from .results.writer import read_log
 
     df = read_log(work)
     if not len(df):
         return []
-    try:
-        from .results.string_summary import string_plots
-
-        names = [p.name for p in plot_all(work, df, f"{sc.name}: {sc.description}".strip(": "), summary=summary)]
-        if sc.ring is not None:
-            from .results.ring_summary import ring_plots
-
-            names += [p.name for p in ring_plots(work, df, summary)]
-        else:
-            names += [p.name for p in string_plots(work, df, summary)]
-        if sc.route_files:  # real traffic: the variants side by side (cosim.results.comparison)
-            from .results.comparison import plot_comparison
-
-            p = plot_comparison(summary.get("comparison", {}), work / "comparison.png", sc.name)
-            names += [p.name] if p is not None else []
-        return names
+    try:  # the same function as `cosim plot` (string, ring, traffic plots from the summary)
+        return [p.name for p in plot_run(work, df, f"{sc.name}: {sc.description}".strip(": "), summary=summary)]
     except OSError:
         raise
     except Exception as e:  # noqa: BLE001 - reported, the log and summary are still written

@@ -55,3 +55,53 @@ def test_shipped_sweeps_by_name_and_listed(tmp_path):
     assert p.returncode == 0 and len(listing) == 2
     assert "paper_fig5" in listing[0] and "headway_lag" not in listing[0]
     assert [line.split()[0] for line in listing[1].strip().splitlines()] == list(sweeps)
+
+
+STRING = """
+[scenario]
+name = "plot_again"
+description = "3 hosts behind a braking lead"
+network = "motorway"
+duration = 8.0
+seed = 1
+
+[hosts]
+count = 3
+plant = "lag"
+speed = 20.0
+set_speed = 25.0
+
+[lead]
+speed = 20.0
+[[lead.profile]]
+at = 2.0
+speed = 15.0
+accel = 2.0
+
+[variants.edacc]
+controller = "edacc"
+"""
+
+
+def test_plot_redraws_every_plot_a_run_draws(tmp_path):
+    f = tmp_path / "s.toml"
+    f.write_text(STRING)
+    a, b = tmp_path / "a", tmp_path / "b"
+    p = cosim("run", f, "--out", a, "--quiet")
+    assert p.returncode == 0, p.stderr
+    p = cosim("run", f, "--out", b, "--quiet", "--no-plot")
+    assert p.returncode == 0, p.stderr
+    assert not list(b.glob("*.png"))
+    p = cosim("plot", b)
+    assert p.returncode == 0, p.stderr
+    drawn = sorted(x.name for x in a.glob("*.png"))
+    assert {"speed.png", "gap.png", "accel.png", "summary.png", "peak_deviation.png", "space_time_edacc.png"} <= set(drawn)
+    assert sorted(x.name for x in b.glob("*.png")) == drawn
+    assert sorted(Path(line).name for line in p.stdout.split()) == drawn
+
+
+def test_help_texts_name_the_plots_and_defaults():
+    run = cosim("run", "--help").stdout
+    assert "peak_deviation" in " ".join(run.split()) and "(default: parquet)" in " ".join(run.split())
+    plot = " ".join(cosim("plot", "--help").stdout.split())
+    assert "Redraw every plot a run draws" in plot and "peak_deviation" in plot

@@ -3,7 +3,11 @@
 * :func:`plot_speed`, :func:`plot_gap`, :func:`plot_accel` -- one quantity, one row of
   axes per variant (``speed.png``, ``gap.png``, ``accel.png``; :mod:`cosim.results.figures`);
 * :func:`plot_summary` -- the one-page figure ``summary.png`` (:mod:`cosim.results.onepage`);
-* :func:`plot_all` -- all of them.
+* :func:`plot_all` -- all of them;
+* :func:`plot_run` -- every plot a run draws: plot_all, and what its summary holds (the
+  string plots ``peak_deviation.png`` and ``space_time_<variant>.png``, the ring's
+  ``space_time_ring_<variant>.png``, real traffic's ``comparison.png``); ``cosim run`` and
+  ``cosim plot`` both call it.
 
 What is shown is decided in :mod:`cosim.results.figdata` from the tidy log (columns of
 :mod:`cosim.layout` only) and, optionally, the run's summary dict (collisions,
@@ -28,8 +32,8 @@ from cosim.results.figdata import RunView, run_view
 from cosim.results.figstyle import STATE_COLOURS, UNKNOWN_STATE_COLOUR, save, state_colour
 
 __all__ = [
-    "FILES", "STATE_COLOURS", "UNKNOWN_STATE_COLOUR", "plot_accel", "plot_all", "plot_gap", "plot_speed",
-    "plot_summary", "state_colour",
+    "FILES", "STATE_COLOURS", "UNKNOWN_STATE_COLOUR", "plot_accel", "plot_all", "plot_gap", "plot_run",
+    "plot_speed", "plot_summary", "state_colour",
 ]
 
 # The files plot_all writes, in order.
@@ -91,3 +95,28 @@ def plot_all(out_dir: Path, df: pd.DataFrame, title: str, summary: Mapping | Non
     view = run_view(df, summary)  # read the log once for all figures
     paths = [_write_panel(view, name, out_dir / f"{name}.png", title) for name in ("speed", "gap", "accel")]
     return paths + [_write_summary(view, out_dir / "summary.png", title)]
+
+
+def plot_run(out_dir: Path, df: pd.DataFrame, title: str, summary: Mapping | None = None) -> list[Path]:
+    """Every plot of a run (what ``cosim run`` draws and ``cosim plot`` redraws): :func:`plot_all`,
+    then from the summary the ring's space-time plots (variants with a ``ring`` entry) or else the
+    string plots (variants with a ``string`` entry), and ``comparison.png`` when the summary has a
+    real-traffic ``comparison`` table.  Without a summary, plot_all's four only."""
+    paths = plot_all(out_dir, df, title, summary=summary)
+    if not isinstance(summary, Mapping):
+        return paths
+    variants = summary.get("variants") or {}
+    if any(isinstance(v, Mapping) and v.get("ring") for v in variants.values()):
+        from cosim.results.ring_summary import ring_plots
+
+        paths += ring_plots(Path(out_dir), df, summary)
+    else:
+        from cosim.results.string_summary import string_plots
+
+        paths += string_plots(Path(out_dir), df, summary)
+    if summary.get("comparison"):
+        from cosim.results.comparison import plot_comparison
+
+        p = plot_comparison(summary["comparison"], Path(out_dir) / "comparison.png", summary.get("scenario", ""))
+        paths += [p] if p is not None else []
+    return paths
