@@ -116,6 +116,8 @@ def test_set_speed_more_than_50_percent_above_the_road_limit(tmp_path):
     ws = warnings_of(tmp_path, GOOD.replace("set_speed_kmh = 60", "set_speed_kmh = 200"))  # motorway: 120 km/h
     assert "more than 50% above the road's highest limit" in ws["hosts.set_speed"] and "120 km/h" in ws["hosts.set_speed"]
     assert warnings_of(tmp_path, GOOD.replace("set_speed_kmh = 60", "set_speed_kmh = 179")) == {}
+    # 60 m/s = 216 km/h: physical, so a warning; above 250 km/h an error (tests/test_bad_input.py)
+    assert "216 km/h" in warnings_of(tmp_path, GOOD.replace("set_speed_kmh = 60", "set_speed = 60"))["hosts.set_speed"]
 
 
 def test_lead_gap_below_d_min_starts_in_brake(tmp_path):

@@ -36,7 +36,11 @@ from .model import Scenario, load
 from .schema import ScenarioError, ScenarioWarning, Validator, excerpt
 from .sumo_options import check_extra_args
 
-SET_SPEED_MARGIN = 1.5  # a set speed above this times the road's highest limit is implausible
+SET_SPEED_MARGIN = 1.5  # a set speed above this times the road's highest limit is implausible (warning)
+# m/s, 250 km/h: no set speed above is physical for the passenger cars cosim models (the paper's car
+# and the presets top out far below; production ACCs offer set speeds up to about 180-210 km/h), so
+# it is an error: e.g. 600 km/h, or 60 "m/s" meant as km/h (216 km/h stays a warning above a limit)
+SET_SPEED_MAX = 250 / 3.6
 
 
 def validate_all(path: str | Path, *, dry_start: bool = True) -> tuple[Scenario, tuple[ScenarioWarning, ...]]:
@@ -207,9 +211,16 @@ def _check_lanes(sc: Scenario, net: NetworkInfo, road: _Road, val: Validator) ->
 
 
 def _warn_set_speeds(sc: Scenario, net: NetworkInfo, val: Validator) -> None:
+    """A set speed above SET_SPEED_MAX is an error; one more than SET_SPEED_MARGIN above the road's
+    highest limit a warning."""
     limit = max(net.speed_limits)
     for v in sc.variants:
         for b in v.blocks:
+            if b.set_speed > SET_SPEED_MAX + 1e-9:
+                # the key as the warnings below name it (m/s and km/h spellings alike)
+                val.fail(b.key("set_speed", "hosts.set_speed"),
+                         f"{b.set_speed:g} m/s ({b.set_speed * 3.6:.0f} km/h) is above {SET_SPEED_MAX * 3.6:.0f} km/h, "
+                         f"faster than any car's set speed (a value in km/h given in m/s?)")
             if b.set_speed > SET_SPEED_MARGIN * limit + 1e-9:
                 val.warn(b.key("set_speed", "hosts.set_speed"),
                          f"{b.set_speed:g} m/s ({b.set_speed * 3.6:.0f} km/h) is more than "

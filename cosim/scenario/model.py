@@ -64,6 +64,11 @@ PENETRATION_MARGIN = 1000.0  # m: drawn cars this close to the route's end stay 
 MAX_HOSTS = 10_000
 
 
+def _only_hosts(n: int) -> str:
+    """The problem of a host index >= the host count, in good English."""
+    return "there is only 1 host" if n == 1 else f"there are only {n} hosts"
+
+
 def unit_interval(x) -> str | None:
     return None if 0.0 <= x <= 1.0 else "must be between 0 and 1"
   # hosts in a string: far more than any route holds (12 km / 5 m = 2400 cars)
@@ -702,7 +707,7 @@ def from_dict(doc: dict[str, Any], path: Path) -> Scenario:
     for i, c in enumerate(d["cut_in"]):
         w = f"cut_in[{i}]"
         if c["host"] >= hosts["count"]:
-            val.fail(f"{w}.host", f"there are only {hosts['count']} hosts")
+            val.fail(f"{w}.host", _only_hosts(hosts['count']))
         if c["speed"] > PLAUSIBLE_SPEED:
             val.fail(f"{w}.speed", f"{c['speed']:g} m/s ({c['speed'] * 3.6:g} km/h) is faster than cosim's SUMO "
                                    f"vehicles can be inserted ({PLAUSIBLE_SPEED:g} m/s)"
@@ -741,7 +746,7 @@ def from_dict(doc: dict[str, Any], path: Path) -> Scenario:
     events = []
     for i, e in enumerate(d["event"]):
         if e["host"] is not None and e["host"] >= hosts["count"]:
-            val.fail(f"event[{i}].host", f"there are only {hosts['count']} hosts")
+            val.fail(f"event[{i}].host", _only_hosts(hosts['count']))
         before_end(f"event[{i}].at", e["at"])
         events.append(HostEvent(e["at"], e["kind"], e["value"], e["host"]))
 
@@ -928,7 +933,7 @@ def _sensors(val: Validator, d: dict, hosts: dict, before_end) -> tuple[Sensors,
             if f[k] is None:
                 val.fail(f"{w}.{k}", f"is required for kind {kind!r}")
         if f["host"] is not None and f["host"] >= hosts["count"]:
-            val.fail(f"{w}.host", f"there are only {hosts['count']} hosts")
+            val.fail(f"{w}.host", _only_hosts(hosts['count']))
         before_end(f"{w}.at", f["at"])
         if f["probability"] is not None and f["probability"] > 1:
             val.fail(f"{w}.probability", f"must be in [0, 1], got {f['probability']!r}")
