@@ -224,7 +224,7 @@ def run_variant_to_parquet(sc: Scenario, variant: str, part_dir: str, gui: bool 
         events.add_sumo(out["collisions"], out["teleport_list"], hosts)
         events.write(part, complete=bool(out["complete"]))
     out["summary"] = acc.finish(out["collisions"], out["teleports"], out["overrides"], bool(out["complete"]),
-                                warnings=[w.as_dict() for w in sc.warnings],
+                                warnings=[w.as_dict() for w in sc.warnings] + _host_warnings(sc, variant, out, part),
                                 sumo_warnings=read_warnings(part / LOG_NAME))
     out["summary"]["events"] = events.summary()
     out["summary"]["traffic"] = traffic.finish(out["summary"]["events"])
@@ -253,6 +253,17 @@ def run_variant_to_parquet(sc: Scenario, variant: str, part_dir: str, gui: bool 
         if string is not None:
             out["summary"]["string"] = string
     return out
+
+
+def _host_warnings(sc: Scenario, variant: str, out: dict, part: Path) -> list[dict]:
+    """cosim.results.host_warnings: unscheduled Faults, hosts that never engage, collisions."""
+    from .results.host_warnings import host_warnings, read_host_rows
+
+    hosts = out.get("hosts") or [f"host{i}" for i in range(sum(b.count for b in sc.variant(variant).blocks))]
+    try:
+        return host_warnings(sc, sc.variant(variant), hosts, read_host_rows(part / "log.parquet"), out["collisions"])
+    except Exception as e:  # noqa: BLE001 - a warning must never cost the variant its results
+        return [{"key": "run", "message": f"host warnings not computed: {type(e).__name__}: {e}".splitlines()[0]}]
 
 
 def _main_route(sc: Scenario) -> tuple[str, ...]:
