@@ -166,17 +166,19 @@ def _report(summary: dict, out: Path) -> str:
     return "\n".join(lines)
 
 
-def _plot_title(d: Path) -> str:
-    """The title `cosim run` gave the plots, "NAME: DESCRIPTION" from the folder's scenario.toml;
-    the folder's name when that cannot be read."""
+def _plot_meta(d: Path) -> tuple[str, bool]:
+    """The title `cosim run` gave the plots ("NAME: DESCRIPTION", the folder's name when its
+    scenario.toml cannot be read) and whether the scenario has real traffic (route files)."""
     import tomllib
 
     try:
-        sc = tomllib.loads((d / "scenario.toml").read_text(encoding="utf-8")).get("scenario", {})
+        doc = tomllib.loads((d / "scenario.toml").read_text(encoding="utf-8"))
+        sc, tr = doc.get("scenario", {}), doc.get("traffic", {})
         name, desc = str(sc.get("name", "")), str(sc.get("description", ""))
+        traffic = isinstance(tr, dict) and bool(tr.get("route_files") or tr.get("wheel_route_files"))
     except (OSError, ValueError, AttributeError):
-        name = desc = ""
-    return f"{name}: {desc}".strip(": ") or d.resolve().name
+        name, desc, traffic = "", "", False
+    return f"{name}: {desc}".strip(": ") or d.resolve().name, traffic
 
 
 def cmd_plot(a) -> int:
@@ -203,7 +205,8 @@ def cmd_plot(a) -> int:
         summary = json.loads((d / "summary.json").read_text(encoding="utf-8"))
     except (OSError, ValueError):
         pass  # the figures then take collisions and completeness from the log alone
-    paths = plot_run(d, df, _plot_title(d), summary=summary if isinstance(summary, dict) else None)
+    title, traffic = _plot_meta(d)
+    paths = plot_run(d, df, title, summary=summary if isinstance(summary, dict) else None, traffic=traffic)
     add_to_marker(d, [p.name for p in paths])
     for p in paths:
         print(p)

@@ -470,7 +470,8 @@ def _plot(sc: Scenario, work: Path, summary: dict) -> list[str]:
     if not len(df):
         return []
     try:  # the same function as `cosim plot` (string, ring, traffic plots from the summary)
-        return [p.name for p in plot_run(work, df, f"{sc.name}: {sc.description}".strip(": "), summary=summary)]
+        return [p.name for p in plot_run(work, df, f"{sc.name}: {sc.description}".strip(": "), summary=summary,
+                                            traffic=bool(sc.route_files))]
     except OSError:
         raise
     except Exception as e:  # noqa: BLE001 - reported, the log and summary are still written

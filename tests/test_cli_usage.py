@@ -96,6 +96,7 @@ def test_plot_redraws_every_plot_a_run_draws(tmp_path):
     assert p.returncode == 0, p.stderr
     drawn = sorted(x.name for x in a.glob("*.png"))
     assert {"speed.png", "gap.png", "accel.png", "summary.png", "peak_deviation.png", "space_time_edacc.png"} <= set(drawn)
+    assert "comparison.png" not in drawn  # real traffic (route files) only
     assert sorted(x.name for x in b.glob("*.png")) == drawn
     assert sorted(Path(line).name for line in p.stdout.split()) == drawn
 

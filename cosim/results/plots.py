@@ -97,11 +97,13 @@ def plot_all(out_dir: Path, df: pd.DataFrame, title: str, summary: Mapping | Non
     return paths + [_write_summary(view, out_dir / "summary.png", title)]
 
 
-def plot_run(out_dir: Path, df: pd.DataFrame, title: str, summary: Mapping | None = None) -> list[Path]:
+def plot_run(out_dir: Path, df: pd.DataFrame, title: str, summary: Mapping | None = None, *,
+             traffic: bool = False) -> list[Path]:
     """Every plot of a run (what ``cosim run`` draws and ``cosim plot`` redraws): :func:`plot_all`,
     then from the summary the ring's space-time plots (variants with a ``ring`` entry) or else the
-    string plots (variants with a ``string`` entry), and ``comparison.png`` when the summary has a
-    real-traffic ``comparison`` table.  Without a summary, plot_all's four only."""
+    string plots (variants with a ``string`` entry), and with ``traffic`` (the scenario has route
+    files: real traffic) ``comparison.png`` of the summary's ``comparison`` table.  Without a
+    summary, plot_all's four only."""
     paths = plot_all(out_dir, df, title, summary=summary)
     if not isinstance(summary, Mapping):
         return paths
@@ -114,7 +116,7 @@ def plot_run(out_dir: Path, df: pd.DataFrame, title: str, summary: Mapping | Non
         from cosim.results.string_summary import string_plots
 
         paths += string_plots(Path(out_dir), df, summary)
-    if summary.get("comparison"):
+    if traffic and summary.get("comparison"):
         from cosim.results.comparison import plot_comparison
 
         p = plot_comparison(summary["comparison"], Path(out_dir) / "comparison.png", summary.get("scenario", ""))
