@@ -161,7 +161,8 @@ def _report(summary: dict, out: Path) -> str:
         hosts = v["hosts"]
         mg = min((h["min_gap"] for h in hosts.values() if h["min_gap"] is not None), default=None)
         mg_s = f"{mg:.1f} m" if mg is not None else "-"
-        lines.append(f"  {name:>10} ({v['controller']}): collisions {n_col}, overrides {v['overrides']}, "
+        ctrl = "human driver" if (v.get("ring") or {}).get("human_hosts") else v["controller"]
+        lines.append(f"  {name:>10} ({ctrl}): collisions {n_col}, overrides {v['overrides']}, "
                      f"min gap {mg_s}, hosts {len(hosts)}")
     return "\n".join(lines)
 

@@ -106,3 +106,13 @@ def test_help_texts_name_the_plots_and_defaults():
     assert "peak_deviation" in " ".join(run.split()) and "(default: parquet)" in " ".join(run.split())
     plot = " ".join(cosim("plot", "--help").stdout.split())
     assert "Redraw every plot a run draws" in plot and "peak_deviation" in plot
+
+
+def test_report_names_the_ring_all_human_variant_as_human():
+    from cosim.cli import _report
+
+    v = {"controller": "edacc", "collisions": {"count": 0}, "overrides": 0, "hosts": {"host0": {"min_gap": 5.0}}}
+    s = {"scenario": "ring", "duration": 1.0, "wall_time": 0.1, "sumo_version": "1.28.0",
+         "variants": {"all_human": {**v, "ring": {"human_hosts": True}}, "edacc": {**v, "ring": {"human_hosts": False}}}}
+    lines = _report(s, Path("r")).splitlines()
+    assert "all_human (human driver):" in lines[1] and "edacc (edacc):" in lines[2]
