@@ -49,10 +49,25 @@ def _first_with(hosts, name: str) -> Trace | None:
     return next((h for h in hosts if h.has(name)), None)
 
 
+AFTER_COLLISION_LABEL = "after a collision (not physical)"
+
+
 def _host_lines(ax, variant: VariantView, n_string: int, field: str, scale: float = 1.0) -> None:
+    """Each shown host's line; after the host's first collision dotted and faded (SUMO lets
+    collided cars drive through each other: those rows are not physical), with one legend entry."""
+    marked = False
     for h in variant.shown:
-        _line(ax, h.t, getattr(h, field) * scale, color=fs.host_colour(h.pos, n_string), linewidth=fs.HOST_WIDTH,
-                label=h.label, zorder=fs.Z_HOST)
+        y = getattr(h, field) * scale
+        colour = fs.host_colour(h.pos, n_string)
+        ct = collision_time(variant, h.vehicle)
+        _line(ax, h.t, np.where(h.t <= ct, y, np.nan), color=colour, linewidth=fs.HOST_WIDTH, label=h.label,
+              zorder=fs.Z_HOST)
+        if np.isfinite(ct) and (h.t >= ct).any():
+            _line(ax, h.t, np.where(h.t >= ct, y, np.nan), color=colour, linewidth=fs.HOST_WIDTH * 0.8,
+                  linestyle=":", alpha=0.45, zorder=fs.Z_HOST)
+            marked = True
+    if marked:  # one legend entry, after the hosts
+        ax.plot([], [], color="0.35", linewidth=fs.HOST_WIDTH * 0.8, linestyle=":", label=AFTER_COLLISION_LABEL)
 
 
 def _others(ax, variant: VariantView, field: str, scale: float = 1.0) -> None:
@@ -205,7 +220,7 @@ def panel_figure(view: RunView, p: Panel, title: str):
     fig = fs.new_figure(WIDTH_IN, HEIGHT_PER_VARIANT_IN * n + (0.4 if title else 0.0))
     axes = fig.subplots(n, 1, sharex=True, sharey=True, squeeze=False)[:, 0]
     if title:
-        fig.suptitle(title, fontsize=12)
+        fig.suptitle(fs.fit_title(title, WIDTH_IN, 12), fontsize=12)
     n_string = fs.string_length(view)
     states_seen: list[str] = []
     for ax in axes:
