@@ -37,8 +37,11 @@ STATE_COLOURS: tuple[tuple[str, str], ...] = (
 UNKNOWN_STATE_COLOUR = "#6d4c41"
 
 # Hosts by string position; no black (lead), no orange (cut-in), no grey (limits).
+# Ten clearly distinct colours (matplotlib's tab10 without its orange and grey, and a navy and a dark
+# teal): the panels show up to 10 hosts (plots.PANEL_MAX_HOSTS), and no two may look alike (the
+# earlier set had two magentas, host1 and host7 of 8).  tests/test_plots.py checks their distances.
 HOST_COLOURS: tuple[str, ...] = (
-    "#0b3c8c", "#c2185b", "#00897b", "#6a3d9a", "#8d6e63", "#7cb342", "#0097a7", "#ad1457",
+    "#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22", "#0b2e6b", "#00695c",
 )
 HOST_COLORMAP = "viridis"  # longer strings: position along the string as a sequential colour
 LEAD_STYLE = dict(color="black", linestyle=(0, (1, 1.5)), linewidth=1.5)
@@ -82,6 +85,16 @@ def host_colour(pos: int, n_hosts: int) -> str:
     from matplotlib.colors import to_hex
 
     return to_hex(colormaps[HOST_COLORMAP](0.9 * pos / max(n_hosts - 1, 1)))
+
+
+def fit_title(text: str, width_in: float, fontsize: float) -> str:
+    """`text` wrapped onto lines that fit a figure `width_in` inches wide at `fontsize` points (a
+    character of DejaVu Sans is about 0.6 em wide on average; 90 % of the width): a long
+    "name: description" title was cut off at both edges of a narrow figure."""
+    import textwrap
+
+    chars = max(int(0.9 * width_in * 72.0 / (0.6 * fontsize)), 20)
+    return "\n".join(textwrap.wrap(text, chars)) if len(text) > chars else text
 
 
 def string_length(view: RunView) -> int:
@@ -234,6 +247,30 @@ def unique_events(events: Sequence[Event], first_host: str) -> list[tuple[float,
     return out
 
 
+def _cluster_collisions(evs: list[tuple[float, str, str]], within: float) -> list[tuple[float, str, str]]:
+    """Collisions less than `within` s after the first of their run share one label ("5 collisions
+    from host3/host2"): one label each overlapped into unreadable text along a string.  Each
+    collision keeps its own line (the caller draws a line per item; merged items are drawn at
+    their own times without a label)."""
+    out = [e for e in evs if e[2] != COLLISION]
+    group: list[tuple[float, str, str]] = []
+
+    def flush():
+        if group:
+            t0, label0, kind = group[0]
+            who = label0.removeprefix("collision ").strip()
+            out.append((t0, label0 if len(group) == 1 else f"{len(group)} collisions from {who}", kind))
+            out.extend((t, "", kind) for t, _, _ in group[1:])
+            group.clear()
+
+    for e in sorted((e for e in evs if e[2] == COLLISION), key=lambda e: e[0]):
+        if group and e[0] - group[0][0] >= within:
+            flush()
+        group.append(e)
+    flush()
+    return sorted(out, key=lambda e: e[0])
+
+
 def draw_events(ax, variant: VariantView, *, labels: bool = True, fontsize: float = 7.5) -> None:
     """Vertical lines at the variant's events, labelled at the top of the axes (staggered
     when close together).  No legend entries: the label sits on the line."""
@@ -242,11 +279,12 @@ def draw_events(ax, variant: VariantView, *, labels: bool = True, fontsize: floa
     if not evs:
         return
     span = max(variant.t_stop - variant.t_start, 1e-9) if math.isfinite(variant.t_stop) else 1.0
+    evs = _cluster_collisions(evs, 0.06 * span)
     last_t, level = -math.inf, 0
     for t, label, kind in evs:
         colour = event_colour(kind)
         ax.axvline(t, color=colour, linewidth=0.9, linestyle=(0, (2, 2)), alpha=0.9, zorder=Z_EVENT)
-        if not labels:
+        if not labels or not label:
             continue
         level = level + 1 if (t - last_t) < 0.06 * span else 0
         last_t = t

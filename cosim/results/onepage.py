@@ -96,7 +96,7 @@ def summary_figure(view: RunView, title: str):
     axes = fig.subplots(len(PANELS) + 1, n_v, sharex=True, sharey="row", squeeze=False,
                         gridspec_kw={"height_ratios": heights})
     if title:
-        fig.suptitle(title, fontsize=11)
+        fig.suptitle(fs.fit_title(title, width, 11), fontsize=11)
     n_string = fs.string_length(view)
     for ax in axes.flat:
         fs.style_axes(ax)

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .string_plots import SPEED_CMAP, _figure, _save
+from .string_plots import KMH, SPEED_CMAP, _figure, _save
 
 MAX_POINTS_PER_LINE = 4000  # decimation of long runs
 
@@ -54,9 +54,9 @@ def plot_ring_space_time(df, path, *, start: Mapping[str, float], circumference:
         host = roles[a] == "host"
         if host:  # a black outline under the host's line
             ax.add_collection(LineCollection(seg[keep], colors="k", linewidths=3.2, zorder=2))
-        coll = LineCollection(seg[keep], array=0.5 * (v[:-1] + v[1:])[keep], cmap=SPEED_CMAP,
+        coll = LineCollection(seg[keep], array=KMH * 0.5 * (v[:-1] + v[1:])[keep], cmap=SPEED_CMAP,
                               linewidths=2.0 if host else 0.9, zorder=3 if host else 1)
-        coll.set_clim(lo, hi)
+        coll.set_clim(KMH * lo, KMH * hi)
         ax.add_collection(coll)
     if engage_at is not None:
         ax.axvline(engage_at, color="k", linestyle="--", linewidth=1.0, zorder=4)
@@ -68,7 +68,7 @@ def plot_ring_space_time(df, path, *, start: Mapping[str, float], circumference:
     ax.set_ylabel("position on the ring [m]")
     if coll is not None:
         cb = fig.colorbar(coll, ax=ax)
-        cb.set_label("speed [m/s]")
+        cb.set_label("speed [km/h]")
     ax.set_title(title or "space-time diagram on the ring")
     return _save(fig, path)
 

@@ -28,6 +28,7 @@ import numpy as np
 
 from cosim.results.writer import write_bytes_atomic
 
+KMH = 3.6  # (km/h)/(m/s): the colour bar in km/h, as the speed plots (figstyle.MS_TO_KMH)
 DPI = 120
 SPEED_CMAP = "turbo_r"  # slow = red, fast = blue: stop-and-go waves stand out
 MAX_POINTS_PER_LINE = 4000  # decimation of long runs in the space-time diagram
@@ -96,8 +97,8 @@ def plot_space_time(df, path, *, variant: str | None = None, title: str = "", ve
         keep = np.isfinite(seg).all(axis=(1, 2))
         if ring_length is not None:
             keep &= np.abs(np.diff(p)) < 0.5 * ring_length  # no segment across the wrap
-        coll = LineCollection(seg[keep], array=0.5 * (v[:-1] + v[1:])[keep], cmap=SPEED_CMAP, linewidths=1.2)
-        coll.set_clim(lo, hi)
+        coll = LineCollection(seg[keep], array=KMH * 0.5 * (v[:-1] + v[1:])[keep], cmap=SPEED_CMAP, linewidths=1.2)
+        coll.set_clim(KMH * lo, KMH * hi)
         ax.add_collection(coll)
     ax.set_xlim(s.t[0], s.t[-1])
     fin = pos[np.isfinite(pos)]
@@ -109,7 +110,7 @@ def plot_space_time(df, path, *, variant: str | None = None, title: str = "", ve
     ax.grid(True, linewidth=0.5, alpha=0.5)
     if coll is not None:
         cb = fig.colorbar(coll, ax=ax)
-        cb.set_label("speed [m/s]")
+        cb.set_label("speed [km/h]")
     ax.set_title(title or f"space-time diagram ({len(s.vehicles)} vehicles)")
     return _save(fig, path)
 
@@ -125,11 +126,15 @@ def plot_peak_deviation(runs: Mapping[str, Mapping], path, *, title: str = "") -
         pv = np.array([np.nan if x is None else x for x in m["per_vehicle"]["peak_speed_dev"]], float)
         pe = np.array([np.nan if x is None else x for x in m["per_vehicle"]["peak_spacing_err"]], float)
         idx = np.arange(pv.size) - (1 if m.get("has_lead") else 0)
-        ax1.plot(idx, pv, marker="o", label=f"{label} ({'stable' if m['string_stable'] else 'unstable'})")
+        verdict = {True: " (stable)", False: " (unstable)"}.get(m.get("string_stable"), "")
+        ax1.plot(idx, pv, marker="o", label=f"{label}{verdict}")
         ax2.plot(idx, pe, marker="o", label=label)
     ax1.set_ylabel("peak |v - v_eq| [m/s]")
     ax2.set_ylabel("peak |spacing error| [m]")
     ax2.set_xlabel("string position (-1: lead)")
+    from matplotlib.ticker import MaxNLocator  # noqa: PLC0415
+
+    ax2.xaxis.set_major_locator(MaxNLocator(integer=True))  # positions are whole numbers
     for ax in (ax1, ax2):
         ax.grid(True, linewidth=0.5, alpha=0.5)
     ax1.legend(fontsize=8, frameon=False)

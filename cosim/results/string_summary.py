@@ -32,9 +32,13 @@ estimate of |Gamma(j 2 pi f)|; for a chirp, the ratio of spectra within (f0, f1)
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from pathlib import Path
 
 COLUMNS = ("variant", "t", "vehicle", "role", "string_pos", "leader", "v", "a", "gap", "d_des")
+# a string needs at least two hosts: with one host behind a lead (Fig. 5) the verdict and the string
+# plots are left out (summary: string_stable null, why_null says so)
+MIN_STRING_HOSTS = 2
 MIN_SETTLE = 10.0  # s: the sinusoid's estimate starts at least this long after its start
 
 
@@ -205,6 +209,12 @@ def variant_string(sc, part: Path, variant: str | None = None) -> dict | None:
     except ValueError:  # too few logged times in the window
         return None
     out["window_rule"] = rule
+    n_hosts = len(out.get("vehicles", ())) - (1 if out.get("has_lead") else 0)
+    if n_hosts < MIN_STRING_HOSTS:  # one host behind a lead is no string: no verdict to claim
+        why = f"{n_hosts} host(s): string stability needs a string of at least {MIN_STRING_HOSTS} hosts"
+        out.update({"string_stable": None, "string_stable_linf": None,
+                    "why_null": {"string_stable": why, "string_stable_linf": why}})
+        return out
     try:
         g = gamma_estimate(s, sc, t_end)
     except ValueError:
@@ -214,12 +224,19 @@ def variant_string(sc, part: Path, variant: str | None = None) -> dict | None:
     return out
 
 
+def string_hosts(entry: Mapping) -> int:
+    """The hosts of a summary's `string` entry (its vehicles but the lead)."""
+    return len(entry.get("vehicles", ())) - (1 if entry.get("has_lead") else 0)
+
+
 def string_plots(out_dir: Path, df, summary: dict) -> list[Path]:
-    """With string metrics in the summary: peak_deviation.png (every variant with a string) and
-    space_time_<variant>.png per such variant (cosim.results.string_plots)."""
+    """With string metrics in the summary: peak_deviation.png (every variant with a string of at
+    least MIN_STRING_HOSTS hosts) and space_time_<variant>.png per such variant
+    (cosim.results.string_plots).  One host behind a lead (Fig. 5) gets neither."""
     from .string_plots import plot_peak_deviation, plot_space_time
 
-    runs = {name: v["string"] for name, v in summary.get("variants", {}).items() if v.get("string")}
+    runs = {name: v["string"] for name, v in summary.get("variants", {}).items()
+            if v.get("string") and string_hosts(v["string"]) >= MIN_STRING_HOSTS}
     if not runs:
         return []
     out = [plot_peak_deviation(runs, Path(out_dir) / "peak_deviation.png",
