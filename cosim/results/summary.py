@@ -101,7 +101,9 @@ VARIANT_KEYS: tuple[Key, ...] = (
         "(collision.action warn)"),
     Key("teleports", "", "count (time-to-teleport is -1, so normally 0)"),
     Key("overrides", "", "steps in which SUMO changed a host's commanded speed (only with hosts.backstop)"),
-    Key("warnings", "", f"{{count, list, omitted}}: validation and SUMO warnings, each {{message, ...}}; "
+    Key("warnings", "", f"{{count, list, omitted}}: validation and SUMO warnings, and the run's own (key `run`, "
+        f"with vehicle and t: a Fault the scenario did not schedule, a host that never engages, a collision "
+        f"after which the rows are not physical; cosim.results.host_warnings), each {{message, ...}}; "
         f"the first {MAX_WARNINGS} are listed, `omitted` counts the rest"),
     Key("sumo_warnings", "", "{count, first: [message]}: SUMO's own warnings (collisions, teleports, insertion, ...), "
         "the first few quoted; all of them are in sumo/VARIANT/sumo.log and in `warnings`"),
