@@ -373,7 +373,8 @@ def test_plot_refuses_what_is_not_a_results_folder(tmp_path):
 def test_shipped_scenarios_by_name(tmp_path):
     p = cosim("scenarios", cwd=tmp_path)
     assert p.returncode == 0
-    lines = dict(line.split(None, 1) for line in p.stdout.strip().splitlines())
+    scenarios = p.stdout.split("\n\nSweeps (cosim sweep NAME):\n")[0]  # the sweeps follow in their own section
+    lines = dict(line.split(None, 1) for line in scenarios.strip().splitlines())
     assert {"paper_fig5", "paper_fig4", "a10_traffic"} <= set(lines)
     assert "EDACC" in lines["paper_fig5"]
     p = cosim("validate", "paper_fig5", cwd=tmp_path)
