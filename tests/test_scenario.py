@@ -55,7 +55,7 @@ def test_good_scenario_loads_in_si(tmp_path):
     (('controller = "edacc"', 'controller = "edacc"\nparams = {time_headway = -1.0}'),
      "variants.edacc.params.time_headway", "must be > 0"),
     (("[lead]", "[[event]]\nat = 1.0\nkind = 'puncture'\n[lead]"), "event[0].kind", "must be one of"),
-    (("[lead]", "[[cut_in]]\nat = 5.0\nspeed = 10.0\nhost = 3\n[lead]"), "cut_in[0].host", "only 1 hosts"),
+    (("[lead]", "[[cut_in]]\nat = 5.0\nspeed = 10.0\nhost = 3\n[lead]"), "cut_in[0].host", "there is only 1 host"),
     (("set_speed_kmh = 60", ""), "hosts.set_speed", "is required"),
 ])
 def test_errors_name_file_key_and_problem(tmp_path, edit, key, words):

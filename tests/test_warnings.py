@@ -212,7 +212,7 @@ def test_choice_and_sumo_option_hints(tmp_path):
 
 
 def test_validate_prints_each_warning_as_one_line(tmp_path):
-    f = write(tmp_path, GOOD.replace("set_speed_kmh = 60", "set_speed = 100"))
+    f = write(tmp_path, GOOD.replace("set_speed_kmh = 60", "set_speed = 60"))  # 216 km/h: a warning (250: error)
     p = subprocess.run([sys.executable, "-m", "cosim", "validate", str(f)], capture_output=True, text=True)
     assert p.returncode == 0, p.stderr
     lines = p.stderr.splitlines()
@@ -222,7 +222,7 @@ def test_validate_prints_each_warning_as_one_line(tmp_path):
 
 
 def test_load_is_silent_when_quiet(tmp_path, capsys):
-    f = write(tmp_path, GOOD.replace("set_speed_kmh = 60", "set_speed = 100"))
+    f = write(tmp_path, GOOD.replace("set_speed_kmh = 60", "set_speed = 60"))  # 216 km/h: a warning (250: error)
     sc = _load(str(f), quiet=True)
     assert capsys.readouterr().err == "" and sc.warnings
     _load(str(f))
@@ -230,7 +230,7 @@ def test_load_is_silent_when_quiet(tmp_path, capsys):
 
 
 def test_warnings_are_data_for_the_summary(tmp_path):
-    sc, ws = validate_all(write(tmp_path, GOOD.replace("set_speed_kmh = 60", "set_speed = 100")))
+    sc, ws = validate_all(write(tmp_path, GOOD.replace("set_speed_kmh = 60", "set_speed = 60")))  # 216 km/h: a warning (250: error)
     assert ws == sc.warnings and all(set(w.as_dict()) == {"key", "message"} for w in ws)
 
 
