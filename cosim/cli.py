@@ -63,6 +63,30 @@ def _load(path: str, quiet: bool = False):
     return sc
 
 
+def gui_problem(env=None, platform: str | None = None, home: Path | None = None) -> str | None:
+    """Why `--gui` cannot work here, or None: sumo-gui must be in the SUMO installation, traci
+    importable, and (but on Windows) an X display named by DISPLAY (sumo-gui is an X11/FOX program;
+    under Wayland it runs on XWayland, which sets DISPLAY).  Checked before a run starts: without it
+    traci retried the start about 60 times and left a partial results folder."""
+    import importlib.util
+    import os
+
+    env = os.environ if env is None else env
+    platform = sys.platform if platform is None else platform
+    if home is None:
+        from .road import sumo_home
+
+        home = sumo_home()
+    exe = home / "bin" / ("sumo-gui.exe" if platform == "win32" else "sumo-gui")
+    if not exe.is_file():
+        return f"sumo-gui is not in the SUMO installation ({exe} missing)"
+    if importlib.util.find_spec("traci") is None:
+        return "needs traci (pip install traci) to drive sumo-gui"
+    if platform != "win32" and not env.get("DISPLAY"):
+        return "sumo-gui needs a display, and DISPLAY is not set (run without --gui, or under X/xvfb-run)"
+    return None
+
+
 def cmd_run(a) -> int:
     from .outdir import OutputError
     from .runner import RunIOError, run_scenario
@@ -75,6 +99,10 @@ def cmd_run(a) -> int:
             return _err(f"{path}: --variant {v}: no such variant; the scenario has {', '.join(known)}")
     if a.jobs is not None and a.jobs < 1:
         return _err(f"{path}: --jobs {a.jobs}: must be at least 1")
+    if a.gui:
+        problem = gui_problem()
+        if problem is not None:
+            return _err(f"{path}: --gui: {problem}")
     out = Path(a.out) if a.out else Path("results") / sc.name
     formats = {"parquet": ("parquet",), "csv": ("csv",), "both": ("parquet", "csv")}[a.format]
     try:
@@ -133,9 +161,25 @@ def _report(summary: dict, out: Path) -> str:
         hosts = v["hosts"]
         mg = min((h["min_gap"] for h in hosts.values() if h["min_gap"] is not None), default=None)
         mg_s = f"{mg:.1f} m" if mg is not None else "-"
-        lines.append(f"  {name:>10} ({v['controller']}): collisions {n_col}, overrides {v['overrides']}, "
+        ctrl = "human driver" if (v.get("ring") or {}).get("human_hosts") else v["controller"]
+        lines.append(f"  {name:>10} ({ctrl}): collisions {n_col}, overrides {v['overrides']}, "
                      f"min gap {mg_s}, hosts {len(hosts)}")
     return "\n".join(lines)
+
+
+def _plot_meta(d: Path) -> tuple[str, bool]:
+    """The title `cosim run` gave the plots ("NAME: DESCRIPTION", the folder's name when its
+    scenario.toml cannot be read) and whether the scenario has real traffic (route files)."""
+    import tomllib
+
+    try:
+        doc = tomllib.loads((d / "scenario.toml").read_text(encoding="utf-8"))
+        sc, tr = doc.get("scenario", {}), doc.get("traffic", {})
+        name, desc = str(sc.get("name", "")), str(sc.get("description", ""))
+        traffic = isinstance(tr, dict) and bool(tr.get("route_files") or tr.get("wheel_route_files"))
+    except (OSError, ValueError, AttributeError):
+        name, desc, traffic = "", "", False
+    return f"{name}: {desc}".strip(": ") or d.resolve().name, traffic
 
 
 def cmd_plot(a) -> int:
@@ -155,14 +199,15 @@ def cmd_plot(a) -> int:
         return _err(f"{d}: no {final_name('parquet')} or {final_name('csv')} here")
     except (OSError, ValueError, pa.ArrowException) as e:
         return _err(f"{d}: the log cannot be read: {_short(e)}")
-    from .results.plots import plot_all
+    from .results.plots import plot_run
 
     summary = None
     try:
         summary = json.loads((d / "summary.json").read_text(encoding="utf-8"))
     except (OSError, ValueError):
         pass  # the figures then take collisions and completeness from the log alone
-    paths = plot_all(d, df, d.resolve().name, summary=summary if isinstance(summary, dict) else None)
+    title, traffic = _plot_meta(d)
+    paths = plot_run(d, df, title, summary=summary if isinstance(summary, dict) else None, traffic=traffic)
     add_to_marker(d, [p.name for p in paths])
     for p in paths:
         print(p)
@@ -170,12 +215,17 @@ def cmd_plot(a) -> int:
 
 
 def cmd_scenarios(a) -> int:
-    from .resources import shipped_scenarios
+    from .resources import shipped_scenarios, shipped_sweeps
 
-    shipped = shipped_scenarios()
-    width = max((len(n) for n in shipped), default=0)
+    shipped, sweeps = shipped_scenarios(), shipped_sweeps()
+    width = max((len(n) for n in [*shipped, *sweeps]), default=0)
     for name, s in shipped.items():
         print(f"{name:<{width}}  {s.description}".rstrip())
+    if sweeps:
+        print()
+        print("Sweeps (cosim sweep NAME):")
+        for name, s in sweeps.items():
+            print(f"{name:<{width}}  {s.description}".rstrip())
     return 0
 
 
@@ -209,14 +259,20 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--overwrite", action="store_true",
                    help="replace the results of an earlier run in --out (only once this run succeeds)")
     r.add_argument("--variant", action="append", metavar="NAME", help="run only this variant (repeatable)")
-    r.add_argument("--format", choices=("parquet", "csv", "both"), default="parquet", help="log format")
-    r.add_argument("--plot", action=argparse.BooleanOptionalAction, default=True, help="write speed.png, gap.png")
+    r.add_argument("--format", choices=("parquet", "csv", "both"), default="parquet",
+                   help="log format: log.parquet, log.csv or both (default: parquet)")
+    r.add_argument("--plot", action=argparse.BooleanOptionalAction, default=True,
+                   help="write the plots: speed, gap, accel, summary.png, and as the run has them peak_deviation, "
+                        "space_time_<variant>, comparison.png (default: --plot; redraw later with cosim plot)")
     r.add_argument("--quiet", action="store_true", help="no progress on stderr, no report")
     r.add_argument("--gui", action="store_true", help="watch the run in sumo-gui (one variant at a time)")
     r.add_argument("--jobs", type=int, default=None, help="parallel SUMO processes (default: cores)")
     r.set_defaults(func=cmd_run)
 
-    pl = sub.add_parser("plot", help="plot a results folder", description="Redraw speed.png and gap.png.")
+    pl = sub.add_parser("plot", help="plot a results folder",
+                        description="Redraw every plot a run draws (speed, gap, accel, summary.png, and as the "
+                                    "run has them peak_deviation, space_time_<variant>, comparison.png), e.g. "
+                                    "after cosim run --no-plot.")
     pl.add_argument("dir", help="results folder of cosim run")
     pl.set_defaults(func=cmd_plot)
 
@@ -224,8 +280,9 @@ def parser() -> argparse.ArgumentParser:
     v.add_argument("scenario", help="scenario TOML file, or the name of a shipped one")
     v.set_defaults(func=cmd_validate)
 
-    sl = sub.add_parser("scenarios", help="list the shipped scenarios",
-                        description="List the shipped scenarios (run one with `cosim run NAME`).")
+    sl = sub.add_parser("scenarios", help="list the shipped scenarios and sweeps",
+                        description="List the shipped scenarios (run one with `cosim run NAME`) and sweeps "
+                                    "(`cosim sweep NAME`).")
     sl.set_defaults(func=cmd_scenarios)
 
     n = sub.add_parser("networks", help="list the road networks", description="List networks: length, lanes, limits.")

@@ -233,7 +233,7 @@ def run_variant_to_parquet(sc: Scenario, variant: str, part_dir: str, gui: bool 
         events.add_sumo(out["collisions"], out["teleport_list"], hosts, arrivals=out["arrivals"])
         events.write(part, complete=bool(out["complete"]), durable=False)  # a part: the merge writes the durable one
     out["summary"] = acc.finish(out["collisions"], out["teleports"], out["overrides"], bool(out["complete"]),
-                                warnings=[w.as_dict() for w in sc.warnings],
+                                warnings=[w.as_dict() for w in sc.warnings] + _host_warnings(sc, variant, out, part),
                                 sumo_warnings=read_warnings(part / LOG_NAME))
     out["summary"]["events"] = events.summary()
     out["summary"]["traffic"] = traffic.finish(out["summary"]["events"], arrivals=out["arrivals"],
@@ -263,6 +263,17 @@ def run_variant_to_parquet(sc: Scenario, variant: str, part_dir: str, gui: bool 
         if string is not None:
             out["summary"]["string"] = string
     return out
+
+
+def _host_warnings(sc: Scenario, variant: str, out: dict, part: Path) -> list[dict]:
+    """cosim.results.host_warnings: unscheduled Faults, hosts that never engage, collisions."""
+    from .results.host_warnings import host_warnings, read_host_rows
+
+    hosts = out.get("hosts") or [f"host{i}" for i in range(sum(b.count for b in sc.variant(variant).blocks))]
+    try:
+        return host_warnings(sc, sc.variant(variant), hosts, read_host_rows(part / "log.parquet"), out["collisions"])
+    except Exception as e:  # noqa: BLE001 - a warning must never cost the variant its results
+        return [{"key": "run", "message": f"host warnings not computed: {type(e).__name__}: {e}".splitlines()[0]}]
 
 
 def _main_route(sc: Scenario) -> tuple[str, ...]:
@@ -462,28 +473,15 @@ def _write_results(sc: Scenario, names: list[str], results: dict[str, Finished],
 def _plot(sc: Scenario, work: Path, summary: dict) -> list[str]:
     """The plots' file names.  A plot that fails for another reason than I/O costs a warning,
     never the run's results."""
-    from .results.plots import plot_all
+    from .results.plots import plot_run
     from .results.writer import read_log
 
     df = read_log(work)
     if not len(df):
         return []
-    try:
-        from .results.string_summary import string_plots
-
-        names = [p.name for p in plot_all(work, df, f"{sc.name}: {sc.description}".strip(": "), summary=summary)]
-        if sc.ring is not None:
-            from .results.ring_summary import ring_plots
-
-            names += [p.name for p in ring_plots(work, df, summary)]
-        else:
-            names += [p.name for p in string_plots(work, df, summary)]
-        if sc.route_files:  # real traffic: the variants side by side (cosim.results.comparison)
-            from .results.comparison import plot_comparison
-
-            p = plot_comparison(summary.get("comparison", {}), work / "comparison.png", sc.name)
-            names += [p.name] if p is not None else []
-        return names
+    try:  # the same function as `cosim plot` (string, ring, traffic plots from the summary)
+        return [p.name for p in plot_run(work, df, f"{sc.name}: {sc.description}".strip(": "), summary=summary,
+                                            traffic=bool(sc.route_files))]
     except OSError:
         raise
     except Exception as e:  # noqa: BLE001 - reported, the log and summary are still written
