@@ -166,8 +166,10 @@ def test_flickering_radar_is_caught_a_single_loss_is_not():
 def test_limit_not_legal_is_caught_at_once_legal_ones_pass():
     assert legal_limit(np.array([np.inf, 50 * KMH, 13.89, 130 * KMH, 55 * 0.44704])).all()
     assert not legal_limit(np.array([73 * KMH, 250 * KMH, 0.0])).any()
-    # the default, loose check: any limit of 5-150 km/h
-    assert legal_limit(np.array([np.inf, 18 * KMH, 73 * KMH, 150 * KMH]), strict=False).all()
+    # the default, loose check: any limit of 5-150 km/h, and SUMO's 160 km/h of an OSM motorway without a limit
+    assert legal_limit(np.array([np.inf, 18 * KMH, 73 * KMH, 150 * KMH, 160 * KMH]), strict=False).all()
+    assert legal_limit(np.array([160 * KMH])).all() and not legal_limit(np.array([155 * KMH, 170 * KMH])).any()
+    assert not legal_limit(np.array([161 * KMH]), strict=False).any()
     assert not legal_limit(np.array([250 * KMH, 0.0, 2 * KMH]), strict=False).any()
     strict = dataclasses.replace(NOISY, check_limit_legal=True)
     vl, vh, gap = steady()

@@ -20,7 +20,7 @@ Checks, per host and step (thresholds are ControllerParams fields, SI):
 * dropouts: the tracked target lost (a finite gap, then none) `check_losses` times within about
   CHECK_LOSS_TAU (a leaky count): a flickering radar (one loss is a cut-out);
 * speed limit: a finite map limit outside the plausible range of legal limits, 5-150 km/h
-  (LIMIT_MIN, LIMIT_MAX); with `check_limit_legal`, also one that is not a legal value (a multiple
+  (LIMIT_MIN, LIMIT_MAX; 160 km/h is SUMO's OSM value for no posted limit); with `check_limit_legal`, also one that is not a legal value (a multiple
   of 5 km/h or of 5 mph, within LIMIT_TOLERANCE); or (when `check_limit_jump` is set) a change of
   the limit by more than `check_limit_jump` (m/s) to a value the map's look-ahead did not announce.
 
@@ -50,9 +50,13 @@ KMH = 1 / 3.6  # m/s
 MPH = 0.44704  # m/s
 ANNOUNCED_TOLERANCE = 0.1  # m/s, a new limit equal to the announced next limit within this is expected
 
-LIMIT_MIN, LIMIT_MAX = 5 * KMH, 150 * KMH  # m/s, the range of legal limits (signs of 5 to 150 km/h)
-# legal limits: 5..150 km/h in steps of 5, and 5..85 mph in steps of 5 (US/UK maps)
-_LEGAL = np.concatenate([np.arange(5, 151, 5) * KMH, np.arange(5, 86, 5) * MPH])
+# m/s, the range of map limits: signs of 5 to 150 km/h, and 160 km/h, which SUMO's OSM import
+# (netconvert's osm typemap, highway.motorway) gives a motorway without a posted limit, e.g. Bremen's
+# bremen_main (tools/game/highway): with 150 km/h every EDACC host there latched Fault at its first step
+LIMIT_MIN, LIMIT_MAX = 5 * KMH, 160 * KMH
+# legal limits: 5..150 km/h in steps of 5 and the 160 km/h "no posted limit" above, and 5..85 mph in
+# steps of 5 (US/UK maps)
+_LEGAL = np.concatenate([np.arange(5, 151, 5) * KMH, [160 * KMH], np.arange(5, 86, 5) * MPH])
 
 
 def legal_limit(v_limit: np.ndarray, strict: bool = True) -> np.ndarray:
