@@ -234,6 +234,9 @@ def run_variant_to_parquet(sc: Scenario, variant: str, part_dir: str, gui: bool 
                                          "eligible": p.eligible, "drawn": len(p.drawn),
                                          "hosts": len(out.get("hosts", [])),
                                          "taken_over": list(out.get("taken_over", []))}
+    if sc.hosts.placement == "take_over":  # which cars of the demand became the string, and where (m along the route)
+        out["summary"]["take_over"] = {"hosts": list(out.get("taken_over", [])),
+                                       "start_m": list(out.get("start_m", []))}
     if out["steps"] and sc.ring is not None:  # a ring has no string behind a lead: its own entry instead
         from .results.ring_summary import variant_ring
 

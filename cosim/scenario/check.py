@@ -138,9 +138,12 @@ def string_fronts(sc: Scenario, variant_index: int) -> tuple[float, float, list[
 
 
 def _check_insertion(sc: Scenario, net: NetworkInfo, road: _Road, val: Validator) -> None:
-    if sc.penetration is not None:  # no string is inserted: the hosts are cars of the demand, where they are
-        return
     h = sc.hosts
+    if sc.penetration is not None or h.placement == "take_over":  # no string is inserted: the hosts are cars of
+        if h.placement == "take_over" and h.depart_pos > road.length:  # the demand, where they are
+            val.fail("hosts.depart_pos", f"{h.depart_pos:g} m is beyond the end of the main route of {sc.network} "
+                                         f"({road.length:.0f} m)")
+        return
     end = road.length
     if h.depart_pos > end:
         val.fail("hosts.depart_pos", f"{h.depart_pos:g} m is beyond the end of the main route of {sc.network} "

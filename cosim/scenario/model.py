@@ -37,6 +37,7 @@ from ..profiles import (TIME_UNITS, BrakePulse, Chirp, LeadProfile, Phase, Piece
                         initial_speed, load_trace)
 from ..sumo.additional import tunables_of
 from ..sumo.networks import MAX_LANES, RING_DEFAULT_CIRCUMFERENCE, NetworkError, SpeedZone, network
+from ..sumo.osm import HOST_PLACEMENTS
 from ..sumo.ring_traffic import HUMAN_LENGTH, HUMAN_MODELS
 from ..v2v import ChannelParams
 from ..vehicle.params import PRESETS, preset
@@ -282,6 +283,10 @@ SCHEMA: dict[str, Key] = {
                          "Trail, ...) from the first step, PI state at rest (string studies)"),
         "block": Key("tables", [], sub=_block_keys(), doc="a mixed string: [[hosts.block]] tables, front first; "
                      "their counts replace hosts.count"),
+        "placement": Key("str", "insert", choices=HOST_PLACEMENTS,
+                         doc="insert: new vehicles, the last one's front at depart_pos; take_over (an OSM network "
+                             "with its demand): at hosts.depart the demand car in hosts.lane nearest at or behind "
+                             "depart_pos and its followers become the hosts where they are (docs/traffic.md)"),
     }),
     "lead": Key("table", None, doc="the scripted lead vehicle ahead of the first host (omit for none)", sub={
         "speed": Key("speed", None, check=non_negative, unit="m/s",
@@ -390,6 +395,7 @@ class Hosts:
     radar_range: float  # m
     backstop: bool  # let SUMO's safe speed clip commands (speedMode 65)
     start: str = "standby"  # "standby" | "engaged" (cosim.hosts.HOST_STARTS)
+    placement: str = "insert"  # "insert" | "take_over" (cosim.sumo.osm.HOST_PLACEMENTS)
 
 
 @dataclass(frozen=True)
@@ -664,6 +670,22 @@ def _penetration(val: Validator, d: dict, hosts: dict, route_files: list[Path]) 
                        eligible, drawn)
 
 
+def _take_over(val: Validator, d: dict, hosts: dict, penetration: Penetration | None) -> None:
+    """hosts.placement = "take_over": a platoon of the demand's own cars, so it needs an OSM network
+    with its demand, and nothing that places hosts or actors otherwise."""
+    if hosts["placement"] != "take_over":
+        return
+    from ..sumo import osm
+
+    if d["scenario"]["network"] not in osm.available() or not d["traffic"]["wheel_route_files"]:
+        val.fail("hosts.placement", f"take_over needs an OSM network ({', '.join(osm.available())}) and its demand "
+                                    "in traffic.wheel_route_files")
+    if penetration is not None:
+        val.fail("hosts.placement", "take_over places a platoon; traffic.penetration draws the hosts itself")
+    if d["lead"] is not None or d.get("cut_in"):
+        val.fail("hosts.placement", "take_over: the platoon follows the traffic: no lead or cut_in")
+
+
 def from_dict(doc: dict[str, Any], path: Path) -> Scenario:
     val = Validator(path)
     d = val.table(doc, SCHEMA, "")
@@ -773,6 +795,7 @@ def from_dict(doc: dict[str, Any], path: Path) -> Scenario:
             route_files.append(p)
 
     penetration = _penetration(val, d, hosts, route_files)
+    _take_over(val, d, hosts, penetration)
     if penetration is not None:  # the string is the drawn cars (at least one slot: 0 % runs no host)
         hosts["count"] = max(len(penetration.drawn), 1)
         if hosts["block"]:

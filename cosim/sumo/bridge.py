@@ -61,6 +61,7 @@ class VariantResult:
     error: str = ""
     hosts: list[str] = field(default_factory=list)  # the hosts' SUMO IDs, string position 0 first
     taken_over: list[str] = field(default_factory=list)  # traffic.penetration: the demand cars taken over
+    start_m: list[float] = field(default_factory=list)  # hosts.placement = take_over: each host's front at t = 0, m along the route
 
 
 def sumo_args(sc: Scenario, net: NetworkInfo, add_file: Path, log_file: Path | None = None) -> list[str]:
@@ -238,6 +239,8 @@ class CoSimulation:
         types = self.host_types()
         if sc.penetration is not None:  # the drawn cars of the demand become the hosts, here and now
             v0 = self._take_over(api, types[0].id)
+        elif h.placement == "take_over":  # a platoon of the demand's cars becomes the string, here and now
+            v0 = self._take_over_platoon(api, [types[j].id for j in self.block_of])
         elif sc.ring is not None:
             self.ring_placements = ring_traffic.insert_ring(api, sc, [types[j].id for j in self.block_of],
                                                             self.block_of, engaged=self.k_engage == 0)
@@ -251,8 +254,10 @@ class CoSimulation:
         api.simulationStep()
         self.t0 = api.simulation.getTime()
         pending = set(api.simulation.getPendingVehicles())
-        if sc.penetration is not None:  # the hosts' speeds after the take-over step
+        if sc.penetration is not None or h.placement == "take_over":  # the hosts' speeds after the take-over step
             v0 = np.array([api.vehicle.getSpeed(v) for v in self.host_ids])
+        if h.placement == "take_over":
+            self.start_m = self._route_positions(api)
         if self.n == 0:  # traffic.penetration = 0 (or nothing drawn could be replaced): the demand alone
             self.groups, self.slices, self.min_gap = [], [], np.zeros(0)
             return
@@ -308,6 +313,53 @@ class CoSimulation:
             api.vehicle.setRoute(vid, list(self.route[i:]))
         return np.array([api.vehicle.getSpeed(c[1]) for c in cars])
 
+    def _take_over_platoon(self, api, vtypes: Sequence[str]) -> np.ndarray:
+        """hosts.placement = "take_over": the demand car in lane hosts.lane of the route edge at
+        hosts.depart_pos that is nearest at or behind that position, and its followers (SUMO's
+        getFollower, cosim.sumo.osm.platoon), become the string's hosts where they are: they keep
+        their IDs, lanes, positions and speeds, take their block's vType and the rest of the main
+        route.  So host i's leader is host i-1, as in an inserted string.  Returns their speeds (m/s)."""
+        from .osm import front_car, platoon
+
+        h = self.sc.hosts
+        i, pos = self._place(api, h.depart_pos)
+        lane = f"{self.route[i]}_{h.lane}"
+        try:
+            on_lane = api.lane.getLastStepVehicleIDs(lane)
+        except Exception as e:  # TraCIException: no such lane
+            raise BridgeError(f"hosts.lane: no lane {lane!r} at hosts.depart_pos: {e}") from None
+        front = front_car([(v, api.vehicle.getLanePosition(v)) for v in on_lane], pos)
+        if front is None:
+            raise BridgeError(f"hosts.placement = take_over: no car on {lane} at or behind {pos:.0f} m "
+                              f"at t={api.simulation.getTime():g} s")
+
+        def follower(v: str):
+            f = api.vehicle.getFollower(v, 0.0)
+            return (f[0], f[1] + api.vehicle.getMinGap(f[0])) if f and f[0] else None
+
+        try:
+            ids = platoon(front, follower, self.n)
+        except ValueError as e:
+            raise BridgeError(f"hosts.placement = take_over at t={api.simulation.getTime():g} s: {e}") from None
+        index = {e: k for k, e in enumerate(self.route)}
+        for vid, vtype in zip(ids, vtypes):
+            edge = api.vehicle.getRoute(vid)[api.vehicle.getRouteIndex(vid)]
+            if edge not in index:
+                raise BridgeError(f"hosts.placement = take_over: {vid} is on {edge}, not on the main route")
+            api.vehicle.setType(vid, vtype)
+            api.vehicle.setRoute(vid, list(self.route[index[edge]:]))
+        self.host_ids = list(ids)
+        self.taken_over = list(ids)
+        self.depart_dist = self._route_positions(api)
+        return np.array([api.vehicle.getSpeed(v) for v in ids])
+
+    def _route_positions(self, api) -> np.ndarray:
+        """Each host's front, m along the main route (junction passages included, as getDistance):
+        the route's length minus its driving distance to the route's end."""
+        last = self.route[-1]
+        end = api.lane.getLength(f"{last}_0")
+        return np.array([self.net.length - api.vehicle.getDrivingDistance(v, last, end) for v in self.host_ids])
+
     def _resize(self, n: int) -> None:
         """The string holds `n` hosts of the (one) block (traffic.penetration)."""
         import dataclasses
@@ -339,6 +391,7 @@ class CoSimulation:
         self.insert(api)
         n = self.n  # traffic.penetration: the cars replaced
         res.hosts, res.taken_over = list(self.host_ids), list(self.taken_over)
+        res.start_m = [round(float(x), 3) for x in getattr(self, "start_m", ())]
         sensors = self.sensors(session)
         presence = _Presence(api, self.host_ids)
         log = LogRows(writer, variant=self.var.name, host_ids=self.host_ids, string_pos=np.arange(n),

@@ -49,7 +49,7 @@ import tempfile
 import xml.etree.ElementTree as ET
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Iterable, NamedTuple, Sequence
+from typing import Any, Callable, Iterable, NamedTuple, Sequence
 
 from .networks import OSM_LICENCE, NetworkError, NetworkInfo, cache_root, sumo_home
 
@@ -448,6 +448,43 @@ def is_host(vehicle_id: str, rate: float, seed: int) -> bool:
     """
     h = hashlib.sha256(f"{seed}:{vehicle_id}".encode()).digest()
     return int.from_bytes(h[:8], "big") / 2.0**64 < rate
+
+
+HOST_PLACEMENTS = ("insert", "take_over")  # hosts.placement (docs/traffic.md, "Placement by take-over")
+PLATOON_MAX_GAP = 150.0  # m: a taken-over host's follower farther behind than this is no platoon (a 150 m radar)
+
+
+def front_car(cars: Sequence[tuple[str, float]], at_m: float) -> str | None:
+    """The car of `cars` (ID, front position on one lane in m) nearest at or behind `at_m`; None if none."""
+    behind = [(pos, vid) for vid, pos in cars if pos <= at_m]
+    return max(behind)[1] if behind else None
+
+
+def platoon(front: str, follower_of: Callable[[str], tuple[str, float] | None], count: int, *,
+            max_gap: float = PLATOON_MAX_GAP) -> tuple[str, ...]:
+    """`count` cars that follow one another in one lane, front first: `front`, its follower, that
+    one's follower, and so on (hosts.placement = "take_over").
+
+    `follower_of(vid)` is SUMO's follower of a car as (ID, gap m), or None when there is none
+    (libsumo's ``vehicle.getFollower``).  Raises ValueError when the chain breaks before `count`
+    cars: no follower, one farther than `max_gap` (m) behind, or a car seen twice.  Pure: the
+    lookup is passed in, so the rule is tested without SUMO."""
+    if count < 1:
+        raise ValueError(f"a platoon needs at least one car, not {count}")
+    out = [front]
+    while len(out) < count:
+        f = follower_of(out[-1])
+        if f is None or not f[0]:
+            raise ValueError(f"only {len(out)} of {count} cars follow one another behind {front}: "
+                             f"{out[-1]} has no follower")
+        vid, gap = f
+        if gap > max_gap:
+            raise ValueError(f"only {len(out)} of {count} cars follow one another behind {front}: "
+                             f"{out[-1]}'s follower {vid} is {gap:.0f} m behind (more than {max_gap:g} m)")
+        if vid in out:
+            raise ValueError(f"the chain of followers behind {front} repeats {vid}")
+        out.append(vid)
+    return tuple(out)
 
 
 def unspread_vtypes(net: OsmNetwork, files: Sequence[str]) -> tuple[str, ...]:
