@@ -119,3 +119,16 @@ def test_v2v_controllers_are_refused_with_penetration(tmp_path):
     f = _variant_of(tmp_path, 'controller = "edacc"', 'controller = "cacc"')
     with pytest.raises(ScenarioError, match="variants.edacc.controller"):
         load(f)
+
+
+def test_the_shipped_sweep_has_four_rates_three_seeds_and_a_cohort_of_over_100_cars():
+    """The study's cohort (scenarios/a10_penetration.toml): the passenger cars departing on a10_east in
+    the 150 s before the take-over at 700 s; the sweep crosses 0/10/30/100 % with seeds 42, 43, 44."""
+    from cosim.sweep.spec import load_sweep
+
+    sw = load_sweep(ROOT / "scenarios" / "sweeps" / "a10_penetration.toml")
+    assert [p.values for p in sw.params] == [(0.0, 0.1, 0.3, 1.0)]
+    assert sw.replications is not None and (sw.replications.count, sw.replications.seed) == (3, 42)
+    assert sw.replications.key == "scenario.seed"
+    p = load(ROOT / "scenarios" / "a10_penetration.toml").penetration
+    assert p.eligible > 100 and p.window == 150.0 and p.margin == 1800.0
