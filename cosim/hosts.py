@@ -40,7 +40,7 @@ from .timing import check_steps  # noqa: F401  (re-exported: cosim.scenario.mode
 from .v2v import ChannelParams, V2VChannel
 from .vehicle.params import VehicleParams, preset
 
-__all__ = ["GROUPS", "CONTROLLERS", "EDACC_CONFIGS", "PLANTS", "Block", "CACCGroup", "Group", "HostBlock",
+__all__ = ["GROUPS", "CONTROLLERS", "EDACC_CONFIGS", "PLANTS", "Block", "CACCGroup", "Group", "HostBlock", "radar_partners",
            "HostGroup", "HostStep", "SumoDriven", "V2V_CONTROLLERS",
            "GroupKind", "HOST_STARTS", "build_group", "build_groups", "check_steps", "cosim_driven", "group_kind", "group_slices",
            "sumo_driven"]
@@ -154,6 +154,10 @@ class CACCGroup(HostGroup):
         self.upstream: "CACCGroup | np.ndarray | None" = None
         self.a_des = np.full(self.n, np.nan)  # m/s^2, this step's decision (what the group behind receives)
         self.k = 0  # controller steps taken
+        # V2V partners by the radar instead of the string (traffic.penetration): per host, the index in
+        # this group of the host whose beacons it receives, -1 for none; None: host i-1 (the string)
+        self.partner: np.ndarray | None = None
+        self._partner_before: np.ndarray | None = None
 
     def _sender0(self, k: int) -> float:
         up = self.upstream
@@ -170,11 +174,32 @@ class CACCGroup(HostGroup):
         rx = self.channel.receive(k)
         decision = self.controller.step(m, dt, rx)
         self.a_des = decision.a_des
-        sent = np.concatenate([[self._sender0(k)], decision.a_des[:-1]])
+        if self.partner is None:
+            sent = np.concatenate([[self._sender0(k)], decision.a_des[:-1]])
+        else:
+            sent = self._partner_beacons(decision.a_des)
         self.channel.send(k, np.nan_to_num(sent), present=np.isfinite(sent))  # a disengaged sender is silent
         self.k = k + 1
         act = self.plant.actuate(decision.a_des, decision.engaged, m.grade, m.flat, dt)
         return HostStep(decision, act)
+
+
+    def set_partners(self, partner: np.ndarray) -> None:
+        """This step's V2V partner of each host (index in the group, -1: none), e.g. its radar leader
+        when that is a host of this group.  A link whose partner changes drops what it holds
+        (V2VChannel.forget), so a beacon is never taken for another car's."""
+        partner = np.asarray(partner, dtype=np.int64)
+        if partner.shape != (self.n,) or (partner >= self.n).any() or (partner < -1).any():
+            raise ValueError(f"partners must be {self.n} indices in [-1, {self.n}), not {partner!r}")
+        if self.channel is not None and self._partner_before is not None:
+            self.channel.forget(partner != self._partner_before)
+        self._partner_before = partner
+        self.partner = partner
+
+    def _partner_beacons(self, a_des: np.ndarray) -> np.ndarray:
+        """Link i carries its partner's a_des of this step, NaN (nothing sent) without a partner."""
+        p = self.partner
+        return np.where(p >= 0, a_des[np.maximum(p, 0)], np.nan)
 
 
 class SumoDriven:
@@ -311,6 +336,14 @@ def build_groups(blocks: Sequence[Block], v0: float, dt_plant: float = 0.01, sta
             if g.driven:
                 g.engage()
     return groups
+
+
+def radar_partners(leaders: Sequence[str], ids: Sequence[str]) -> np.ndarray:
+    """Per host, the index in `ids` of its radar leader (`leaders`: the leader's vehicle ID, "" for
+    none), -1 when the leader is not one of `ids`: the V2V partners of CACC hosts drawn from the
+    traffic (traffic.penetration), which follow whoever is ahead, not the string."""
+    where = {v: i for i, v in enumerate(ids)}
+    return np.fromiter((where.get(v, -1) for v in leaders), dtype=np.int64, count=len(ids))
 
 
 def group_slices(groups: Sequence[Group]) -> list[slice]:

@@ -121,6 +121,17 @@ class V2VChannel:
         age = np.where(self.sent_step >= 0, (k - self.sent_step) * self.dt, np.inf)
         return Received(self.value.copy(), age, fresh)
 
+    def forget(self, links) -> None:
+        """Links whose sender has changed (bool per link): their beacons in flight and the value held
+        are the old sender's, so they are dropped; the host holds nothing until the new sender's
+        first beacon arrives (a CAM names its station: a receiver does not take one car's beacon
+        for another's)."""
+        links = np.asarray(links, bool)
+        if links.any():
+            self._ok[:, links] = False
+            self.value[links] = np.nan
+            self.sent_step[links] = -1
+
     def send(self, k: int, values, present=None) -> None:
         """Each link's sender beacons its value of step k (array of length N), if step k is a beacon step.
 

@@ -113,12 +113,12 @@ def test_another_seed_draws_other_cars_and_a_lower_rate_a_subset(tmp_path):
     assert 0 < len(low.drawn) < len(base.drawn) and set(low.drawn) < set(base.drawn)
 
 
-def test_v2v_controllers_are_refused_with_penetration(tmp_path):
-    from cosim.scenario.schema import ScenarioError
-
+def test_cacc_is_taken_with_penetration_and_draws_the_same_cars(tmp_path):
+    """A cacc host's V2V partner is its radar leader when that is a host (tests/test_cacc_penetration.py)."""
     f = _variant_of(tmp_path, 'controller = "edacc"', 'controller = "cacc"')
-    with pytest.raises(ScenarioError, match="variants.edacc.controller"):
-        load(f)
+    sc = load(f)
+    assert sc.penetration.drawn == load(ROOT / "scenarios" / "a10_penetration.toml").penetration.drawn
+    assert sc.variants[0].blocks[0].controller == "cacc"
 
 
 def test_the_shipped_sweep_has_four_rates_three_seeds_and_a_cohort_of_over_100_cars():

@@ -801,11 +801,8 @@ def from_dict(doc: dict[str, Any], path: Path) -> Scenario:
         if hosts["block"]:
             hosts["block"][0]["count"] = hosts["count"]
     variants = _variants(val, d["variants"], hosts, d["v2v"], sc["step"])
-    for v in variants if penetration is not None else ():
-        if any(b.controller in V2V_CONTROLLERS for b in v.blocks):
-            val.fail(f"variants.{v.name}.controller", "traffic.penetration: the drawn cars do not follow one "
-                                                      "another, so V2V by string position would feed a car that "
-                                                      "is not the leader (use edacc, acc, sumo-acc, ...)")
+    # traffic.penetration takes every controller: a cacc host's V2V partner is its radar leader when that
+    # is a host (cosim.hosts.radar_partners), otherwise it runs on its ACC fallback
     if sensors.radar.noisy:  # bit-identical readings are implausible for a radar with a noise floor
         variants = tuple(_with_stuck_time(v) for v in variants)
     for v in variants:

@@ -27,7 +27,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from ..events import HostFlags
-from ..hosts import Block, Group, HostStep, build_group, build_groups, group_kind, group_slices
+from ..hosts import Block, Group, HostStep, build_group, build_groups, group_kind, group_slices, radar_partners
 from ..logrows import LogRows, Motion
 from ..scenario.model import Scenario, Variant
 from ..sensing import measurements, sense
@@ -408,6 +408,7 @@ class CoSimulation:
         commanded = np.full(n, np.nan)  # m/s, the speed each driven host was told last step (NaN: SUMO drives it)
         every = sc.log_every
         report = max(self.n_steps // 100, 1)
+        radar_v2v = sc.penetration is not None  # a CACC host's V2V partner: its radar leader, if a host
         pause = StepGC().__enter__()  # the collector looks at young objects only, every few steps (cosim.stepgc)
         try:
             for k in range(self.n_steps + 1):
@@ -446,6 +447,8 @@ class CoSimulation:
                             g.plant.set_speed(np.where(human[sl], hv[sl], g.plant.v))
                 steps: list[tuple[slice, HostStep | None]] = [(sl, None) for sl in self.slices]
                 for j, g, sl, ids in driven:
+                    if radar_v2v and hasattr(g, "set_partners"):  # penetration: V2V with the radar leader if a host
+                        g.set_partners(radar_partners(np.asarray(snap.leader)[sl], ids))
                     steps[j] = (sl, g.step(measurements(sensed, sl, g.v_set), dt))
                 self._handover(api, t, steps)
                 human = self.takeover.human
