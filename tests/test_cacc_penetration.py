@@ -88,15 +88,14 @@ def test_cacc_penetration_pairs_with_host_leaders_only(tmp_path):
     from cosim.scenario.model import load
 
     text = (ROOT / "scenarios" / "a10_penetration.toml").read_text()
-    for a, b in (("duration = 120.0", "duration = 20.0"), ('[variants.edacc]\ncontroller = "edacc"',
-                                                         '[variants.cacc]\ncontroller = "cacc"')):
+    for a, b in (("duration = 120.0", "duration = 20.0"), ('\ncontroller = "edacc"', '\ncontroller = "cacc"')):
         assert a in text
         text = text.replace(a, b)
     f = tmp_path / "pc.toml"
     f.write_text(text)
     r = run_scenario(load(f), tmp_path / "out", plot=False, quiet=True, jobs=1)
     assert r.complete and not r.failed
-    s = json.loads((tmp_path / "out" / "summary.json").read_text())["variants"]["cacc"]
+    s = json.loads((tmp_path / "out" / "summary.json").read_text())["variants"]["hosts"]
     assert s["collisions"]["count"] == 0 and s["penetration"]["hosts"] > 10
     log = pd.read_parquet(tmp_path / "out" / "log.parquet")
     h = log[(log.role == "host") & (log.t >= 1.0)]  # after the first timeout

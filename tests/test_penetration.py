@@ -71,9 +71,9 @@ def test_penetration_runs_take_over_the_drawn_cars_and_write_the_spread(tmp_path
     for rate, name in ((0.0, "pen0"), (0.3, "pen30")):
         f = _short(tmp_path, rate, name)
         r = run_scenario(load(f), tmp_path / name, plot=False, quiet=True, jobs=1)
-        assert r.complete and not r.failed, r.summary["variants"]["edacc"].get("error")
+        assert r.complete and not r.failed, r.summary["variants"]["hosts"].get("error")
         out[rate] = json.loads((tmp_path / name / "summary.json").read_text())
-    s0, s3 = (out[r]["variants"]["edacc"] for r in (0.0, 0.3))
+    s0, s3 = (out[r]["variants"]["hosts"] for r in (0.0, 0.3))
     assert s0["penetration"]["drawn"] == 0 and s0["penetration"]["hosts"] == 0
     p = s3["penetration"]
     drawn = load(_short(tmp_path, 0.3, "again")).penetration.drawn
@@ -81,7 +81,7 @@ def test_penetration_runs_take_over_the_drawn_cars_and_write_the_spread(tmp_path
     # every host is a drawn car, taken over under its own ID; the rest stayed human
     assert 0 < p["hosts"] == len(p["taken_over"]) and set(p["taken_over"]) <= set(drawn)
     for s in (s0, s3):
-        row = out[0.0 if s is s0 else 0.3]["comparison"]["edacc"]
+        row = out[0.0 if s is s0 else 0.3]["comparison"]["hosts"]
         assert row["speed_std"] is not None and row["speed_std"] > 0
         assert row["speed_std_route"] is not None and 0 < row["speed_std_route"]
     import pandas as pd
@@ -121,13 +121,15 @@ def test_cacc_is_taken_with_penetration_and_draws_the_same_cars(tmp_path):
     assert sc.variants[0].blocks[0].controller == "cacc"
 
 
-def test_the_shipped_sweep_has_four_rates_three_seeds_and_a_cohort_of_over_100_cars():
+def test_the_shipped_sweep_has_four_rates_two_controllers_three_seeds_and_a_cohort_of_over_100_cars():
     """The study's cohort (scenarios/a10_penetration.toml): the passenger cars departing on a10_east in
-    the 150 s before the take-over at 700 s; the sweep crosses 0/10/30/100 % with seeds 42, 43, 44."""
+    the 150 s before the take-over at 700 s; the sweep crosses 0/10/30/100 % with edacc and cacc hosts
+    and seeds 42, 43, 44."""
     from cosim.sweep.spec import load_sweep
 
     sw = load_sweep(ROOT / "scenarios" / "sweeps" / "a10_penetration.toml")
-    assert [p.values for p in sw.params] == [(0.0, 0.1, 0.3, 1.0)]
+    assert [p.values for p in sw.params] == [(0.0, 0.1, 0.3, 1.0), ("edacc", "cacc")]
+    assert sw.params[1].key == "variants.hosts.controller"
     assert sw.replications is not None and (sw.replications.count, sw.replications.seed) == (3, 42)
     assert sw.replications.key == "scenario.seed"
     p = load(ROOT / "scenarios" / "a10_penetration.toml").penetration
