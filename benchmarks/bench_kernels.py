@@ -90,7 +90,8 @@ def time_components(n: int, compiled: bool, repeats: int) -> dict[str, float]:
         rec, (eth, ew, etq, R) = drv._rec, drv._arrays
         th, br = np.empty(n), np.empty(n)
         out["LLC"] = median_us(lambda: llc_kernel.llc_command(rec, eth, ew, etq, R, llc.band, a, e, plant.v, plant.brake,
-                                                              plant.gear, g, llc.braking, DT, th, br), repeats)
+                                                              plant.engine_torque, plant.gear, g, plant.flat,
+                                                              llc.braking, DT, th, br), repeats)
         th0, br0 = th.copy(), br.copy()
 
         def advance():
@@ -100,8 +101,8 @@ def time_components(n: int, compiled: bool, repeats: int) -> dict[str, float]:
 
         def two_calls():  # the unfused alternative: LLC kernel, then plant kernel
             th1, br1 = np.empty(n), np.empty(n)
-            llc_kernel.llc_command(rec, eth, ew, etq, R, llc.band, a, e, plant.v, plant.brake, plant.gear, g,
-                                   llc.braking, DT, th1, br1)
+            llc_kernel.llc_command(rec, eth, ew, etq, R, llc.band, a, e, plant.v, plant.brake, plant.engine_torque,
+                                   plant.gear, g, plant.flat, llc.braking, DT, th1, br1)
             kernels.driveline_advance(rec, eth, ew, etq, R, plant.v, plant.brake, plant.gear, plant.time_in_gear,
                                       plant.engine_speed, plant.engine_torque, plant.flat, th1, br1, g, 10, DT)
         out["LLC + plant, 2 calls"] = median_us(two_calls, repeats, reset=lambda: drv.set_speed(m.v))
