@@ -197,7 +197,9 @@ class KnownDefect:
     applies: Callable  # (violation, host rows, row index) -> bool
 
 
-# Known defects: two open, "flat-llc-a_min" and "flat-hard-leader" (below).  Fixed so far, each guarded by its regression test in
+# Known defects: one open, "flat-hard-leader" (below); "flat-llc-a_min" is fixed (the driveline LLC
+# inverts the flat tyre the sensor reports and the brake's lag on release,
+# test_flat_emergency_on_the_driveline_holds_a_min, test_llc_holds_a_min_down_to_standstill).  Fixed so far, each guarded by its regression test in
 # tests/test_regressions.py: "dmin-ignores-lag" (d_min now counts the plant's actuator lag,
 # test_brake_from_d_min_on_the_lag_plant_does_not_collide), "flat-brakes-too-gently" (the
 # Flat law's emergency floor now applies whenever the gap or Brake law asks for more than
@@ -205,12 +207,6 @@ class KnownDefect:
 # 3 m/s^2 cannot avoid the collision, the Flat law brakes as hard as needed,
 # test_flat_host_behind_a_stopped_car_beyond_d_min_does_not_collide) and the lag string (the
 # Brake law's kinematic term counts the host's delay, test_lag_string_behind_a_stopping_lead_does_not_collide).
-def _is_flat_llc_overshoot(v: Violation, rows, i: int) -> bool:
-    # a host in Flat (driveline) decelerating beyond a_min: the LLC inverts the nominal tyre, and
-    # the flat tyre's extra drag adds to a_des = a_min of the Flat emergency
-    return v.kind == "accel_limit" and rows.state.iloc[i] == "Flat" and rows.a.iloc[i] < rows.a_des.iloc[i]
-
-
 def _is_flat_collision(v: Violation, rows, i: int) -> bool:
     # a host that collides in Flat (or within 5 s after): behind a leader braking hard, the Flat
     # emergency (matching_decel) assumes the leader holds its present speed
@@ -219,7 +215,6 @@ def _is_flat_collision(v: Violation, rows, i: int) -> bool:
 
 
 KNOWN_DEFECTS: tuple[KnownDefect, ...] = (
-    KnownDefect("flat-llc-a_min", "test_flat_emergency_on_the_driveline_holds_a_min", _is_flat_llc_overshoot),
     KnownDefect("flat-hard-leader", "test_flat_tyre_behind_a_leader_braking_at_4_does_not_collide", _is_flat_collision),
 )
 

@@ -253,9 +253,11 @@ def test_flat_tyre_gentle_stop(plant):
     h = _flat_run(plant)
     t = h.t.to_numpy()
     after = t >= 10.0
-    # no hard braking: achieved acceleration never below -2.0 m/s^2 (flat_decel is
-    # 1.5 m/s^2; the driveline overshoots it to -1.63 with the flat tyre's extra drag)
+    # no hard braking: achieved acceleration never below -2.0 m/s^2, and since the LLC inverts
+    # the flat tyre, not below flat_decel = 1.5 m/s^2 beyond the driveline tolerance either
+    # (measured -1.500 on both plants; -1.63 on the driveline while the LLC used the nominal tyre)
     assert h.a.min() >= -2.0, h.a.min()
+    assert h.a.min() >= -1.5 - 0.02, h.a.min()
     assert h.v.iloc[-1] == 0.0  # standstill
     stop = np.flatnonzero((h.v < 0.05).to_numpy() & after)[0]
     # mode Flat from the event on, until standstill and afterwards (the tyre stays flat)
@@ -267,20 +269,31 @@ def test_flat_tyre_gentle_stop(plant):
 
 
 def test_flat_tyre_throttle_ramps_down():
+    from cosim.vehicle.driveline import kinematics, steady_torque
+
     h = _flat_run("driveline")
     t = h.t.to_numpy()
     th = h.throttle.to_numpy()
     k = np.flatnonzero(t >= 10.0)[0]  # first step with the flat
     pre = th[k - 1]
-    assert pre > 0.1  # cruising at 60 km/h needs throttle (~0.22)
+    assert pre > 0.1  # cruising at 60 km/h needs throttle (~0.21)
     # Criterion: after the flat no step (0.1 s) lowers the throttle by more than 40 % of
     # its pre-flat value (a cut would drop 100 % at once; we measure <= 10 % per step)
     drops = th[k - 1:-1] - th[k:]
     assert drops.max() <= 0.4 * pre, drops.max() / pre
-    # "maintained momentarily": for the hold time (flat_hold = 2 s) the throttle stays
-    # within 5 % of its pre-flat value (the LLC holds a_des = 0 on the nominal model)
+    # "maintained momentarily": for the hold time (flat_hold = 2 s) the command a_des = 0 is held,
+    # and the LLC, which inverts the flat tyre (the tyre-pressure sensor's), gives the throttle
+    # that holds the speed with it: within 5 % of the plant's own steady-state throttle of the flat
+    # car (driveline.steady_torque through the inverse engine map; measured 0.2762 against 0.2762,
+    # 0.2128 before the flat), and the speed stays within 0.05 m/s of its pre-flat value
+    car = paper_car()
+    v, gear, flat = h.v.to_numpy()[k:k + 1], h.gear.to_numpy()[k:k + 1] - 1, np.ones(1, bool)
+    w_e = kinematics(v, gear, car, flat)[3]
+    th_flat = car.engine.throttle_for(steady_torque(v, gear, flat, car), w_e)[0]
+    assert th_flat > 1.2 * pre  # premise: the flat tyre needs more throttle (extra rolling drag)
     hold = (t >= 10.0) & (t < 12.0)
-    assert np.abs(th[hold] - pre).max() <= 0.05 * pre
+    assert np.abs(th[hold] - th_flat).max() <= 0.05 * th_flat
+    assert np.abs(h.v.to_numpy()[hold] - h.v.to_numpy()[k - 1]).max() <= 0.05
     # "then slowly and gradually decreased": it takes more than 0.5 s (5 steps) from the
     # end of the hold to reach zero throttle
     zero = np.flatnonzero((th == 0) & (t >= 10.0))[0]

@@ -361,7 +361,8 @@ def test_llc_kernel(data, vehicle, dt):
     th2, br2 = np.empty(plant.n), np.empty(plant.n)
     eth, ew, etq, R = kernels.engine_arrays(vehicle)
     llc_kernel.llc_command(kernels.vehicle_record(vehicle, 0.01), eth, ew, etq, R, llc.band, a_des, s["engaged"],
-                           plant.v, plant.brake, plant.engine_torque, plant.gear, s["grade"], braking, dt, th2, br2)
+                           plant.v, plant.brake, plant.engine_torque, plant.gear, s["grade"], plant.flat, braking, dt, th2,
+                           br2)
     assert_same("throttle", th2, th)
     assert_same("brake", br2, br)
     assert_same("braking", braking, llc.braking)

@@ -190,21 +190,22 @@ def test_lag_string_behind_a_stopping_lead_does_not_collide():
 
 
 # ----------------------------------------------------------------------------- a flat tyre at a_min
-FLAT_LLC = ("the driveline LLC inverts the nominal vehicle, not the flat one: at a_des = a_min the flat tyre's "
-            "extra rolling drag (1.75 C_r) and smaller radius (0.98 r: 2 % more brake force per N*m) give "
-            "-5.07 m/s^2 (found by python -m cosim.fuzz --examples 10000 --seed 2 after 9722 examples)")
-
-
-@pytest.mark.xfail(strict=True, reason=FLAT_LLC)
+# Fixed on the flat branch (known defect `flat-llc-a_min` until then): the driveline LLC inverts
+# the model with the tyre the tyre-pressure sensor reports, and the brake's lag where the brake
+# is released (cosim/control/lower.py; docs/controller.md, Flat).
 def test_flat_emergency_on_the_driveline_holds_a_min():
     """Found by `python -m cosim.fuzz --examples 10000 --seed 2` after 9722 examples (safety branch,
     after the Flat emergency): the tyre goes flat at t = 0, the host at 11 m/s is 6 m behind a lead
     at 11 m/s that brakes to a stop at 4 m/s^2, driveline, set speed 5 m/s.  Before the Flat
     emergency the host collided (a_des capped at -3, achieved -3.15 m/s^2, gap -0.053 m); with it
-    the host stops 0.74 m behind the lead, but a_des = a_min = -4.9 m/s^2 gives an achieved
-    -5.07 m/s^2 (t = 2.5-2.7 s), beyond a_min - A_TOL: the LLC's brake inversion uses the nominal
-    tyre.  Fix proposed: the LLC inverts with the flat tyre where the tyre-pressure sensor reports
-    it (cosim/control/lower.py and llc_kernel.py; changes Fig. 5's Flat phase)."""
+    the host stops 0.74 m behind the lead, but a_des = a_min = -4.9 m/s^2 gave an achieved
+    -5.07 m/s^2 (t = 2.5-2.7 s): the LLC's inversion used the nominal tyre (the flat one rolls with
+    1.75 C_r and a 2 % smaller radius, i.e. 2 % more brake force per N*m).  With the flat tyre in the
+    inversion it was -4.921 m/s^2 (t = 2.7 s, still beyond a_min - A_TOL): the converter unlocks near
+    3 m/s, the engine's inertia leaves the car, the brake command falls by 57 N*m, and the brake
+    torque, lagging 0.1 s behind, stayed above it.  With the release of the lag inverted too:
+    -4.859 m/s^2 at the worst (the unlock step, the LLC's mid-step model), -4.534 against a_des
+    -4.535 in the step after."""
     lead = Piecewise(11.0, (Phase(0.0, 0.0, 1.0), Phase(0.0, 0.0, 4.0), Phase(3.0, 0.0, 1.0), Phase(3.0, 0.0, 1.0)))
     from cosim.events import HostEvent
 
@@ -215,6 +216,36 @@ def test_flat_emergency_on_the_driveline_holds_a_min():
     engaged = h.state.isin(["Flat"]) & (h.index < len(h) - 1)
     print(f"\nmin achieved a {h.a[engaged].min():.4f} m/s^2")
     assert h.a[engaged].min() >= A_MIN - A_TOL
+    # and never brakes harder than asked by more than the tolerance, in any Flat step
+    assert (h.a[engaged] >= h.a_des[engaged] - A_TOL).all(), (h.a - h.a_des)[engaged].min()
+
+
+@pytest.mark.parametrize("flat", [True, False])
+@pytest.mark.parametrize("v0", [11.0, 20.0, 30.0])
+def test_llc_holds_a_min_down_to_standstill(v0, flat):
+    """The LLC alone (no upper controller, so that no law change can hide it): a_des = a_min held
+    from v0 down to 0.5 m/s, one 0.1 s step after the other, paper car with its engine lag.  After
+    the brake has built up (5 steps), every step's achieved (v(t+dt) - v(t))/dt is within 0.005 m/s^2
+    of a_min (measured: at most 4e-4 beyond it).  Measured before the flat branch: -5.162 (flat tyre,
+    from 11 m/s, at 2.85 m/s), -5.095 (flat, from 20 and 30 m/s), and -4.931 m/s^2 with the nominal
+    tyre from 11 m/s (at 3.15 m/s: the converter unlocks, the command falls, the lagging brake
+    torque stays above it)."""
+    car = paper_car()
+    plant = DrivelinePlant(car, [v0], dt=0.01)
+    plant.flat[:] = flat
+    llc = DrivelineLLC(car, 1)
+    worst, k = 0.0, 0
+    while plant.v[0] > 0.5:
+        v = plant.v[0]
+        th, br = llc.command(np.array([A_MIN]), np.ones(1, bool), plant, np.zeros(1), 0.1)
+        assert th[0] == 0.0
+        plant.advance(th, br, np.zeros(1), 0.1)
+        k += 1
+        if k > 5:
+            worst = min(worst, (plant.v[0] - v) / 0.1)
+    print(f"\nworst achieved {worst:.4f} m/s^2")
+    assert k > 10 and worst <= A_MIN + 0.01  # premise: it did brake at a_min
+    assert worst >= A_MIN - 0.005
 
 
 # ----------------------------------------------------------------------------- a flat tyre behind a hard-braking leader

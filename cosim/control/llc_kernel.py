@@ -31,19 +31,21 @@ from ..vehicle.kernels import (
 
 
 @njit(cache=False)  # compiled into the salted kernels below
-def llc_host(P, eth, ew, etq, R, band, a_des, engaged, v_plant, brake_plant, torque_plant, gear, grade, braking_prev,
-             dt):
-    """DrivelineLLC.command for one host: (throttle 0..1, brake command N*m, braking)."""
+def llc_host(P, eth, ew, etq, R, band, a_des, engaged, v_plant, brake_plant, torque_plant, gear, grade, flat,
+             braking_prev, dt):
+    """DrivelineLLC.command for one host: (throttle 0..1, brake command N*m, braking).
+
+    `flat`: the tyre-pressure sensor's flag; the LLC inverts the model with that tyre."""
     want = a_des if engaged else 0.0
     v = fmax(v_plant + 0.5 * dt * want, 0.0)
     Rk = R[gear]
-    r = P.r  # the nominal vehicle: the LLC does not know about a flat tyre
+    r = P.r_flat if flat else P.r  # the tyre the tyre-pressure sensor reports
     idle = P.idle
     w_free = v / (Rk * r)
     coupled = w_free >= idle
     w_e = fmax(w_free, idle)
     m_eff = effective_mass(P, Rk, r, coupled)
-    f_road = resistance(P, v, grade, False)
+    f_road = resistance(P, v, grade, flat)
     t_motoring = torque_at(eth, ew, etq, P.dspeed, 0.0, w_e)
     f_motoring = tractive_force(P, t_motoring, Rk, r, coupled)
     a_coast = (f_motoring - f_road) / m_eff
@@ -77,8 +79,24 @@ def llc_host(P, eth, ew, etq, R, band, a_des, engaged, v_plant, brake_plant, tor
         phi = 1.0 / (1.0 + x * (0.5 + x / 12.0))  # as cosim.control.lower: [2/2] Pade, bitwise the numpy path's
         f_act = tractive_force(P, t_motoring + (torque_plant - t_motoring) * phi, Rk, r, coupled)
     t_brake = r * (f_act - f_road - m_eff * want)
+    n_sub = int(round(dt / P.h))
+    if n_sub > 0 and t_brake < brake_plant:  # releasing: the mean torque over the step is the need
+        phi = brake_mean_weight(P.brake_decay, n_sub)
+        t_brake = (t_brake - phi * brake_plant) / (1.0 - phi)
     brake = fmax(t_brake, 0.0) if braking else 0.0
     return throttle, brake, braking
+
+
+@njit(cache=False)  # compiled into llc_host
+def brake_mean_weight(decay, n_sub):
+    """cosim.control.lower.brake_mean_weight, operation by operation."""
+    w = 0.0
+    d = 1.0
+    for _ in range(n_sub):
+        dn = d * decay
+        w += 0.5 * (d + dn)
+        d = dn
+    return w / n_sub
 
 
 def _kernels(salt: str):
@@ -86,14 +104,16 @@ def _kernels(salt: str):
     # that numba's cache recompiles it when those change (see cosim.vehicle.jit.source_salt).
 
     @njit
-    def llc_command(par, eth, ew, etq, R, band, a_des, engaged, v, brake, torque, gear, grade, braking, dt, throttle,
-                    brake_cmd):
-        """DrivelineLLC.command for all hosts: fills throttle and brake_cmd, updates braking in place."""
+    def llc_command(par, eth, ew, etq, R, band, a_des, engaged, v, brake, torque, gear, grade, flat, braking, dt,
+                    throttle, brake_cmd):
+        """DrivelineLLC.command for all hosts: fills throttle and brake_cmd, updates braking in place.
+        flat: the plant's (sensed) flat-tyre flags."""
         salt  # noqa: B018
         P = par[0]
         for k in range(v.size):
             throttle[k], brake_cmd[k], braking[k] = llc_host(P, eth, ew, etq, R, band, a_des[k], engaged[k], v[k],
-                                                             brake[k], torque[k], gear[k], grade[k], braking[k], dt)
+                                                             brake[k], torque[k], gear[k], grade[k], flat[k],
+                                                             braking[k], dt)
 
     @njit
     def driveline_actuate(par, eth, ew, etq, R, band, a_des, engaged, grade, flat_in, dt, n_sub,
@@ -113,7 +133,7 @@ def _kernels(salt: str):
             w_now[k] = engine_speed[k]
             gear_now[k] = gear[k] + 1
             throttle[k], cmd[k], braking[k] = llc_host(P, eth, ew, etq, R, band, a_des[k], engaged[k], v[k], brake[k],
-                                                       engine_torque[k], gear[k], grade[k], braking[k], dt)
+                                                       engine_torque[k], gear[k], grade[k], flat[k], braking[k], dt)
             v_new[k] = v[k]
         integrate(P, eth, ew, etq, R, v_new, brake, engine_torque, gear, flat, throttle, cmd, grade, n_sub)
         shift_and_refresh(P, eth, ew, etq, R, v_new, gear, time_in_gear, engine_speed, engine_torque, flat, throttle,

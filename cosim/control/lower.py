@@ -13,12 +13,23 @@
 * The engine lag (cosim.vehicle.params.EngineLag) is not inverted: the LLC commands the
   torque that gives a_des in steady state (through the throttle), and the engine delivers
   it with the manifold's lag (docs/model.md, Sec. 7).
+* The brake's first-order lag (brake_time_constant) is inverted where the brake is being
+  released: the command is the torque whose mean over the step is the one a_des needs (without
+  it, the torque lingering above a falling command braked up to 0.02 m/s^2 beyond a_des = a_min
+  when the converter unlocks near standstill, issue 9's `flat-llc-a_min` case).  Where it is
+  being applied the lag is not inverted, as the engine lag: the mean then stays below the need.
 * The throttle/brake boundary is the coast-down acceleration at the present speed and
   gear (throttle 0, no brake), with a hysteresis band so the pedals never chatter;
   a brake-throttle interlock keeps the throttle at 0 until the brake is released,
   so throttle and brake are never applied together.
-The LLC uses the nominal vehicle (it does not know what a flat tyre changes); the
-upper-level PI absorbs the mismatch.
+* The model is the tyre the tyre-pressure sensor reports (`plant.flat`, the flag the EDACC
+  gets in its Measurements): with a flat tyre, its rolling resistance (FlatTyre.rolling_factor
+  x C_r) and its smaller rolling radius (radius_factor x r_eff: gear kinematics, effective
+  mass, brake force per N*m) are inverted too.  Before (issue 9's `flat-llc-a_min`, found by the
+  fuzz) the LLC inverted the nominal tyre, and in the Flat emergency at a_des = a_min = -4.9 m/s^2
+  the flat tyre's extra drag and the 2 % more brake force per N*m gave -5.07 m/s^2.  The brake
+  torque the flat car can transmit (brake_factor) is the plant's limit, not inverted: a command
+  beyond it brakes less than asked, never more.
 
 `LagLLC` is the pass-through for the lag plant (Eq. 12): u = a_des, or the coast-down
 acceleration when the controller is not engaged.
@@ -55,10 +66,10 @@ class DrivelineLLC:
         p = self.p
         want = np.where(engaged, a_des, 0.0)
         v = np.maximum(plant.v + 0.5 * dt * want, 0.0)
-        nominal = np.zeros(v.shape, dtype=bool)
-        R, r, _, w_e, coupled = kinematics(v, plant.gear, p, nominal)
+        flat = np.asarray(plant.flat, dtype=bool)  # the tyre-pressure sensor (the plant takes it before the LLC)
+        R, r, _, w_e, coupled = kinematics(v, plant.gear, p, flat)
         m_eff = effective_mass(R, r, coupled, p)
-        f_road = resistance(v, grade, p, nominal)
+        f_road = resistance(v, grade, p, flat)
         t_motoring = p.engine.motoring(w_e)
         f_motoring = tractive_force(t_motoring, R, r, coupled, p)
         a_coast = (f_motoring - f_road) / m_eff
@@ -101,8 +112,32 @@ class DrivelineLLC:
             phi = 1.0 / (1.0 + x * (0.5 + x / 12.0))
             f_act = tractive_force(t_motoring + (plant.engine_torque - t_motoring) * phi, R, r, coupled, p)
         t_brake = r * (f_act - f_road - m_eff * want)
+        # The brake's lag, releasing: the torque decays from its present value towards the command
+        # (tau_b = brake_time_constant), so a command just below it brakes harder than asked over the
+        # step.  Where the present torque is above the need, command the torque whose mean over the
+        # step is the need (the plant's substeps exactly, brake_mean_weight).  Applying, the lag is
+        # not inverted (that overshoots and oscillates): the mean stays below the need, braking less.
+        n_sub = int(round(dt / plant.dt))
+        if n_sub > 0:
+            phi = brake_mean_weight(float(np.exp(-plant.dt / p.brake_time_constant)), n_sub)
+            t_brake = np.where(t_brake < plant.brake, (t_brake - phi * plant.brake) / (1.0 - phi), t_brake)
         brake = np.where(braking, np.maximum(t_brake, 0.0), 0.0)
         return throttle, brake
+
+
+def brake_mean_weight(decay: float, n_sub: int) -> float:
+    """-: the weight phi of the present brake torque T0 in the mean torque over a step of n_sub
+    plant substeps, mean = cmd + (T0 - cmd) phi, for the plant's brake lag (per substep
+    T <- cmd + (T - cmd) decay, decay = exp(-h / tau_b)) and its Heun stages (the mean of T at both
+    ends of each substep): phi = (1/n) sum_j (decay^j + decay^(j+1)) / 2.  A plain loop, written
+    the same in cosim.control.llc_kernel, so both paths agree bit for bit."""
+    w = 0.0
+    d = 1.0
+    for _ in range(n_sub):
+        dn = d * decay
+        w += 0.5 * (d + dn)
+        d = dn
+    return w / n_sub
 
 
 class LagLLC:
