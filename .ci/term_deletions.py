@@ -51,7 +51,7 @@ DELETIONS: dict[str, tuple[str | None, str | None]] = {
     # deceleration replaces full braking, deleting it brakes as if the leader held its speed)
     "f_brake_kin_delay": ("T = p.reaction_time + p.lag  # s", "T = 0.0  # s"),
     "h_brake_leader_decel": ("b_lead = np.maximum(-self.a_lead, 0.0)", "b_lead = np.zeros(self.n)"),
-    "g_flat_emergency": ("a_flat = flat_emergency(a_flat, matching_decel(v, vl, gap, p), p)", "pass"),
+    "g_flat_emergency": ("a_flat = flat_emergency(a_flat, a_fol, p)", "pass"),
 }
 
 
