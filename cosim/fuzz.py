@@ -197,26 +197,20 @@ class KnownDefect:
     applies: Callable  # (violation, host rows, row index) -> bool
 
 
-# Known defects: one open, "flat-hard-leader" (below); "flat-llc-a_min" is fixed (the driveline LLC
-# inverts the flat tyre the sensor reports and the brake's lag on release,
-# test_flat_emergency_on_the_driveline_holds_a_min, test_llc_holds_a_min_down_to_standstill).  Fixed so far, each guarded by its regression test in
+# Known defects: none open.  Fixed so far, each guarded by its regression test in
 # tests/test_regressions.py: "dmin-ignores-lag" (d_min now counts the plant's actuator lag,
 # test_brake_from_d_min_on_the_lag_plant_does_not_collide), "flat-brakes-too-gently" (the
 # Flat law's emergency floor now applies whenever the gap or Brake law asks for more than
 # flat_decel, test_flat_tyre_behind_a_braking_leader_does_not_collide), "flat-dmin" (where
 # 3 m/s^2 cannot avoid the collision, the Flat law brakes as hard as needed,
-# test_flat_host_behind_a_stopped_car_beyond_d_min_does_not_collide) and the lag string (the
-# Brake law's kinematic term counts the host's delay, test_lag_string_behind_a_stopping_lead_does_not_collide).
-def _is_flat_collision(v: Violation, rows, i: int) -> bool:
-    # a host that collides in Flat (or within 5 s after): behind a leader braking hard, the Flat
-    # emergency (matching_decel) assumes the leader holds its present speed
-    recent = rows.state.to_numpy()[max(i - 50, 0): i + 1]
-    return v.kind == "collision" and "Flat" in set(recent)
-
-
-KNOWN_DEFECTS: tuple[KnownDefect, ...] = (
-    KnownDefect("flat-hard-leader", "test_flat_tyre_behind_a_leader_braking_at_4_does_not_collide", _is_flat_collision),
-)
+# test_flat_host_behind_a_stopped_car_beyond_d_min_does_not_collide), the lag string (the
+# Brake law's kinematic term counts the host's delay, test_lag_string_behind_a_stopping_lead_does_not_collide),
+# "flat-llc-a_min" (the driveline LLC inverts the flat tyre the sensor reports and the brake's lag
+# on release, test_flat_emergency_on_the_driveline_holds_a_min, test_llc_holds_a_min_down_to_standstill)
+# and "flat-hard-leader" (the Flat emergency reads the leader's measured deceleration,
+# test_flat_tyre_behind_a_leader_braking_at_4_does_not_collide).  An entry is
+# KnownDefect(name, its strict-xfail test's name, applies(violation, host rows, row index) -> bool).
+KNOWN_DEFECTS: tuple[KnownDefect, ...] = ()
 
 
 def check_log(df, params: ControllerParams | None = None, known: tuple[KnownDefect, ...] = KNOWN_DEFECTS,

@@ -249,18 +249,30 @@ def test_llc_holds_a_min_down_to_standstill(v0, flat):
 
 
 # ----------------------------------------------------------------------------- a flat tyre behind a hard-braking leader
-FLAT_HARD_LEADER = ("a host whose tyre goes flat while its leader brakes at 4 m/s^2 collides (gap -0.084 m at "
-                    "t = 9.6 s; found by python -m cosim.fuzz --examples 10000 --seed 2 after 9957 examples, "
-                    "flat-llc-a_min labelled); not analysed yet: the Flat emergency (matching_decel) assumes the "
-                    "leader holds its present speed")
-
-
-@pytest.mark.xfail(strict=True, reason=FLAT_HARD_LEADER)
-def test_flat_tyre_behind_a_leader_braking_at_4_does_not_collide():
+# Fixed on the flat branch (known defect `flat-hard-leader` until then): the Flat emergency reads
+# the leader's measured motion, its speed and its deceleration (the Brake law's following_decel),
+# not its present speed alone (docs/controller.md, Flat).
+@pytest.mark.parametrize("plant, min_gap", [("driveline", 1.94), ("lag", 6.19)])
+def test_flat_tyre_behind_a_leader_braking_at_4_does_not_collide(plant, min_gap):
+    """Found by `python -m cosim.fuzz --examples 10000 --seed 2` after 9957 examples (flat-llc-a_min
+    labelled): the leader (18 m/s, 60 m ahead) brakes to a stop at 4 m/s^2 from t = 3 s; the host,
+    overtaking it in Trail at 21.6 m/s, enters Brake at t = 4.9 s (a_des = a_min) and its tyre goes
+    flat at t = 5 s; driveline.  The Flat emergency asked for more than 3 m/s^2 only where the
+    leader's *present* speed needed it (matching_decel): the law fell from Brake's -4.9 to -3.0 for
+    1.1 s while the leader went on braking, then rose to a_min too late.  Measured before: gap
+    -0.084 m at t = 9.6 s when found, -0.79 m on the code the flat branch started from, -2.84 m with
+    the LLC's flat-tyre fix alone (which no longer brakes harder than asked); -0.055 m on the lag
+    plant.  Now the
+    emergency uses the Brake law's kinematic term with the leader's measured deceleration (at
+    b_l = 0 it is matching_decel exactly): a_des -4.78 m/s^2 from the flat on, and the host stops
+    1.94 m (driveline) / 6.19 m (lag) behind the leader, keeping the law's half floor (1 m)."""
     from cosim.events import HostEvent
 
     lead = Piecewise(18.0, (Phase(3.0, 0.0, 1.0), Phase(3.0, 0.0, 1.0), Phase(3.0, 0.0, 1.0), Phase(3.0, 0.0, 4.0)))
-    df = run_string(lead=lead, duration=25.0, n_hosts=1, plant="driveline", v0=18.0, v_set=24.0, gap0=60.0,
+    df = run_string(lead=lead, duration=25.0, n_hosts=1, plant=plant, v0=18.0, v_set=24.0, gap0=60.0,
                     events=(HostEvent(5.0, "flat", True, host=0),))
     h = df[df.role == "host"]
-    assert (h.gap.dropna() > 0).all(), h.gap.min()
+    print(f"\nmin gap {h.gap.min():.3f} m, min a_des in Flat {h.a_des[h.state == 'Flat'].min():.3f}")
+    assert (h.state[h.t >= 5.05] == "Flat").all()  # premise: the flat tyre's law acts to the end
+    assert h.gap.min() >= 1.0, h.gap.min()
+    assert h.gap.min() == pytest.approx(min_gap, abs=0.05)

@@ -18,8 +18,8 @@ Laws (all vectorised, all limited to [a_min, a_max] = [-4.9, 2.45] m/s^2):
   for the deceleration, the host's delay counted), never positive.
 * Flat: hold the command for `flat_hold`, then reduce it at `flat_jerk` to a gentle
   stop at -flat_decel; when the gap or Brake law asks for more than flat_decel it follows
-  them down to flat_emergency_decel, and harder only where even the leader's present motion
-  needs more (`matching_decel`, `flat_emergency`).
+  them down to flat_emergency_decel, and harder only where even the leader's measured motion
+  (its speed and deceleration: the Brake law's `following_decel`) needs more (`flat_emergency`).
 * d_min counts the actuator's lag (ControllerParams.lag) with the reaction time; the
   jerk limit (default 2.5 m/s^3) applies outside Brake and Flat.
 * OFF, Standby: no command (a_des = NaN); the car coasts.
@@ -147,27 +147,16 @@ def following_decel(v, vl, gap, b_l, p: ControllerParams) -> np.ndarray:
         return -np.where(first, np.maximum(b_match, b_stop), b_stop)
 
 
-def matching_decel(v, vl, gap, p: ControllerParams) -> np.ndarray:
-    """m/s^2 (<= 0; NaN without a leader): the constant deceleration that brings the host to the
-    leader's present speed, the leader holding it, with half the floor left after the host's delay.
-
-    During the delay T = reaction_time + lag the gap shrinks by (v - v_l) T; braking at b then
-    closes (v - v_l)^2 / (2 b) more, so b = (v - v_l)^2 / (2 (gap - floor/2 - (v - v_l) T)).
-    Relative kinematics of the present motion: no assumption that the leader brakes."""
-    with np.errstate(invalid="ignore"):
-        dv = np.maximum(v - vl, 0.0)  # m/s, closing speed
-        room = np.maximum(gap - 0.5 * p.min_gap_floor - (p.reaction_time + p.lag) * dv, 0.5)  # m
-        return -(dv * dv) / (2.0 * room)
-
-
-def flat_emergency(a_flat, a_match, p: ControllerParams) -> np.ndarray:
-    """The Flat law's emergency: where even the leader's present motion needs more than
-    flat_emergency_decel (matching_decel below -flat_emergency_decel), brake as hard as it needs
-    (up to a_min, by the common clip); elsewhere a_flat.  "Hard braking is disallowed" (paper
-    Sec. 4) gives way only where 3 m/s^2 cannot avoid the collision (issue 9's flat-d_min case:
-    19 m/s, 66 m behind a stopped car, needs 3.6 m/s^2 through the 0.5 s lag)."""
-    a_m = np.nan_to_num(a_match)
-    return np.where(a_m < -p.flat_emergency_decel, a_m, a_flat)
+def flat_emergency(a_flat, a_fol, p: ControllerParams) -> np.ndarray:
+    """The Flat law's emergency: where even the leader's measured motion needs more than
+    flat_emergency_decel (a_fol, the Brake law's kinematic term `following_decel`, below
+    -flat_emergency_decel), brake as hard as it needs (up to a_min, by the common clip); elsewhere
+    a_flat.  "Hard braking is disallowed" (paper Sec. 4) gives way only where 3 m/s^2 cannot avoid
+    the collision: issue 9's flat-d_min case (19 m/s, 66 m behind a stopped car, needs 3.6 m/s^2
+    through the 0.5 s lag) and its flat-hard-leader case (a leader braking at 4 m/s^2, which the
+    leader's present speed alone, the emergency's first reading, did not see in time)."""
+    a_f = np.nan_to_num(a_fol)
+    return np.where(a_f < -p.flat_emergency_decel, a_f, a_flat)
 
 
 class EDACC:
@@ -399,7 +388,7 @@ class EDACC:
         # when the leader asks for more, the floor is -flat_emergency_decel, close or not
         a_need = np.minimum(a_gap, np.nan_to_num(a_kin))
         a_flat = np.maximum(np.minimum(ramp, a_need), -p.flat_emergency_decel)
-        a_flat = flat_emergency(a_flat, matching_decel(v, vl, gap, p), p)
+        a_flat = flat_emergency(a_flat, a_fol, p)  # the leader's measured motion (a_fol, above)
 
         # --- speed cap of Trail: never faster than v_ref ---------------------------------
         # A proportional law on the raw reference, not the PI: the PI's prefilter and

@@ -262,12 +262,9 @@ def _kernels(salt: str):
             ramp = fmax(flat_hold[k] - P.flat_jerk * fmax(t_flat - P.flat_hold, 0.0), -P.flat_decel)
             a_need = fmin(a_gap, 0.0 if a_kin != a_kin else a_kin)
             a_flat = fmax(fmin(ramp, a_need), -P.flat_emergency_decel)
-            # edacc.matching_decel and edacc.flat_emergency
-            dv = fmax(v - vl, 0.0)
-            room_m = fmax(gap - 0.5 * P.min_gap_floor - delay * dv, 0.5)
-            a_match = -(dv * dv) / (2.0 * room_m)
-            if a_match == a_match and a_match < -P.flat_emergency_decel:
-                a_flat = a_match
+            # edacc.flat_emergency: the leader's measured motion (a_fol, the Brake law's term)
+            if a_fol == a_fol and a_fol < -P.flat_emergency_decel:
+                a_flat = a_fol
 
             # --- speed cap of Trail ----------------------------------------------------------
             a_cap = fmax(P.kp * (v_ref - v), -P.comfort_decel)
