@@ -52,7 +52,6 @@ Beyond Ploeg, so that it can run in traffic (cosim's additions, documented in do
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -60,7 +59,7 @@ import numpy as np
 from ..v2v import Received
 from .edacc import Decision, Measurements
 from .modes import Mode
-from .params import ControllerParams
+from .params import ControllerParams, check_field_types
 
 
 @dataclass(frozen=True)
@@ -83,6 +82,7 @@ class CACCParams:
     a_max: float = 2.45  # m/s^2 (paper Sec. 3.1)
 
     def __post_init__(self) -> None:
+        check_field_types(self, "CACCParams:")  # first: the ranges below compare numbers
         checks = {
             "time_headway": self.time_headway > 0,
             "standstill_gap": self.standstill_gap >= 0,
@@ -101,11 +101,8 @@ class CACCParams:
             "a_max": self.a_max > 0,
         }
         for name, ok in checks.items():
-            val = getattr(self, name)
-            if val is not None and not (isinstance(val, (int, float)) and math.isfinite(val)):
-                ok = False
             if not ok:
-                raise ValueError(f"CACCParams: {name} = {val!r} is out of range")
+                raise ValueError(f"CACCParams: {name} = {getattr(self, name)!r} is out of range")
 
     def with_(self, **kw) -> "CACCParams":
         return replace(self, **kw)

@@ -17,9 +17,41 @@ is k_I / (tau s^3 + s^2 + k_p s + k_I): three poles at -2/3 1/s, no zero, no ove
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+import math
+import numbers
+from dataclasses import dataclass, fields, replace
 
 TAU_DESIGN = 0.5  # s, paper Sec. 3.2: the first-order lag of Eq. 12
+EXCERPT = 40  # characters of an offending value quoted in a message (a value can be huge)
+
+
+def _excerpt(x) -> str:
+    r = repr(x)
+    return r if len(r) <= EXCERPT else r[:EXCERPT - 3] + "..."
+
+
+def check_field_types(obj, label: str) -> None:
+    """ValueError, naming the field, unless every field of the frozen dataclass `obj` has the type
+    its annotation says: `bool` a bool; `float` (or int) a finite real number, not a bool; `str` a
+    string; `X | None` also None.  Run first in __post_init__, so that a range check never
+    compares a string (which raised a bare TypeError: `CACCParams(kd="0.7")`, issue 9)."""
+    for f in fields(obj):
+        ann, x = str(f.type), getattr(obj, f.name)
+        if x is None and "None" in ann:
+            continue
+        if "bool" in ann:
+            what, ok = "true or false", isinstance(x, bool)
+        elif "float" in ann or "int" in ann:
+            what = "a number"
+            ok = isinstance(x, numbers.Real) and not isinstance(x, bool)
+            if ok and not math.isfinite(x):
+                what, ok = "a finite number", False
+        elif "str" in ann:
+            what, ok = "a string", isinstance(x, str)
+        else:
+            continue
+        if not ok:
+            raise ValueError(f"{label} {f.name} = {_excerpt(x)}: expected {what}")
 _P = 1.0 / (3.0 * TAU_DESIGN)  # 1/s, triple pole of the cruise loop
 
 
@@ -120,6 +152,7 @@ class ControllerParams:
     # this; None: off (SUMO's variable speed signs change limits that the map never announced)
 
     def __post_init__(self) -> None:
+        check_field_types(self, "controller parameter")
         checks = {
             "time_headway": self.time_headway > 0,
             "standstill_gap": self.standstill_gap >= 0,
