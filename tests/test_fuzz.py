@@ -171,15 +171,18 @@ def test_counterexample_file_is_a_valid_scenario(tmp_path):
 @pytest.mark.slow
 def test_cli_saves_a_shrunk_counterexample(tmp_path):
     # The search must find, shrink, and save a counter-example as a valid scenario.  No known
-    # defect is left to find, so this run re-introduces the fixed d_min/lag one: the hosts'
-    # d_min (and the Brake law's delay) without the lag plant's 0.5 s (ControllerParams.for_plant
-    # keeps actuator_lag None, i.e. 0), and initial gaps drawn from that lag-free d_min.  With
-    # seed 5 a collision shows after 152 draws (measured on the safety branch; gap -0.005 m).
-    # The gaps alone no longer suffice: since the Brake law counts the lag, 1000 draws pass.
+    # defect is left to find, so the run breaks an invariant on purpose: the transition check
+    # without the table's rows into Flat, so that every draw with a flat tyre is a counter-example.
+    # (The earlier version re-introduced the fixed d_min/lag defect and relied on seed 5 drawing a
+    # collision within 1000 examples; which examples a seed draws moves with every numeric literal
+    # in cosim, which Hypothesis harvests, so that test failed whenever such a literal changed.)
+    # About 1 in 4 draws has a flat tyre, so the search stops within a few examples for any seed,
+    # and the shrunk case is unique: the simplest Case with one flat event, which shows that
+    # Hypothesis has shrunk it (one host, no lead phases, the event at t = 0, every number at its
+    # lower bound).
     out = tmp_path / "found"
-    code = ("import sys; from cosim import fuzz; from cosim.control.params import ControllerParams; "
-            "d = fuzz.d_min; fuzz.d_min = lambda v, vl, p, lag=0.0: d(v, vl, p); "
-            "ControllerParams.for_plant = lambda self, lag: self; "
+    code = ("import sys; from cosim import fuzz; "
+            "fuzz.TABLE_PAIRS = frozenset(p for p in fuzz.TABLE_PAIRS if p[1] != 'Flat'); "
             "sys.exit(fuzz.main(sys.argv[1:]))")
     p = subprocess.run([sys.executable, "-c", code, "--examples", "1000", "--out", str(out), "--seed", "5",
                         "--duration", "15", "--no-known", "--quiet"], capture_output=True, text=True, timeout=900)
@@ -187,9 +190,14 @@ def test_cli_saves_a_shrunk_counterexample(tmp_path):
     assert p.stderr == ""  # --quiet
     files = list(out.glob("*.toml"))
     assert len(files) == 1, p.stdout
+    assert files[0].name.startswith("fuzz_transition_")
+    assert "counter-example written to" in p.stdout and "-> Flat is no row of fsm.TABLE" in p.stdout
     sc = load(files[0])
     assert sc.variants[0].controller == "edacc"
-    assert "counter-example written to" in p.stdout
+    # shrunk: the minimal case of this invariant
+    assert sc.raw["hosts"]["count"] == 1 and sc.lead.profile.phases == ()
+    assert [(e.t, e.kind, e.value, e.host) for e in sc.events] == [(0.0, "flat", True, 0)]
+    assert sc.raw["hosts"]["speed"] == 0.0 and sc.raw["hosts"]["set_speed"] == 5.0 and sc.raw["hosts"]["gap"] == 5.0
 
 
 def test_cli_bad_arguments_exit_2(tmp_path):
