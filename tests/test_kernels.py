@@ -361,7 +361,8 @@ def test_llc_kernel(data, vehicle, dt):
     th2, br2 = np.empty(plant.n), np.empty(plant.n)
     eth, ew, etq, R = kernels.engine_arrays(vehicle)
     llc_kernel.llc_command(kernels.vehicle_record(vehicle, 0.01), eth, ew, etq, R, llc.band, a_des, s["engaged"],
-                           plant.v, plant.brake, plant.engine_torque, plant.gear, s["grade"], braking, dt, th2, br2)
+                           plant.v, plant.brake, plant.engine_torque, plant.gear, s["grade"], plant.flat, braking, dt, th2,
+                           br2)
     assert_same("throttle", th2, th)
     assert_same("brake", br2, br)
     assert_same("braking", braking, llc.braking)
@@ -512,3 +513,26 @@ def test_cosim_no_numba_switch():
     assert on["compiled"] == [True, True] and on["numba"] and on["forced"] == "ok"
     assert_same("v", np.array(on["v"]), np.array(off["v"]))
     assert np.array(on["v"])[-1].min() > 0.0  # the probe did move the cars (from rest, too)
+
+
+@pytest.mark.parametrize("vl", [0.0, 1e-300, 2.2250738585e-313, 1e-3])
+def test_brake_law_behind_a_creeping_leader_numpy_equals_kernel(vl):
+    """In Brake at gap 0 behind a leader at v_l > 0 that does not brake (b_l = 0), the leader's
+    stopping distance is inf: the numpy law computed v_l^2 / (2 b_l) = 0/0 = NaN where v_l^2
+    underflows (v_l < 1e-154 m/s) and fell back to another law (-3.47 m/s^2), the kernel braked
+    at -4.0 (v^2 / (2 * 0.5 m)).  Found by test_edacc_kernel's draws once the suite's modules moved
+    Hypothesis's constants."""
+    p = ControllerParams()
+    out = []
+    for compiled in (False, True):
+        c = EDACC(p, 1, compiled=compiled)
+        c.fsm.mode, c.fsm.time_in_mode = np.array([int(Mode.BRAKE)], np.int8), np.array([0.5])
+        c.a_prev, c.ref_gap, c.prev_gap = np.array([-3.466666666666667]), np.array([0.1]), np.array([0.0])
+        m = Measurements(v=np.array([2.0]), gap=np.array([0.0]), v_leader=np.array([vl]), v_set=np.array([5.0]),
+                         v_limit=np.array([5.0]), next_limit=np.array([3.0]), next_limit_dist=np.array([0.0]),
+                         grade=np.array([0.0]), flat=np.array([False]), set=np.array([True]), fault=np.array([False]))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out.append(c.step(m, 0.05).a_des[0])
+    assert out[0] == pytest.approx(out[1], rel=1e-12)
+    if vl < 1e-100:
+        assert out[0] == pytest.approx(-4.0, rel=1e-12)  # v^2 / (2 * 0.5 m): the room floor, a stopped leader
