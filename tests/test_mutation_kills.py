@@ -625,3 +625,25 @@ def _accelerate_and_check(pl, kind):
         np.testing.assert_allclose(act.v_next, t - tau * (1.0 - math.exp(-t / tau)), rtol=1e-9)
     else:
         assert np.all((act.v_next > 1.0) & (act.v_next <= 2.1)), act.v_next
+
+
+# ============================================================================ a scenario block's CACC
+def test_cacc_from_controller_takes_the_blocks_spacing_sensing_and_limits():
+    """CACCParams.from_controller (its docstring): h, d0, the safety brake's d_min terms, the
+    radar range, the comfort deceleration and the limits are the block's ControllerParams (the
+    EDACC host's); the cruise term's k_v is the EDACC's cruise gain k_p; Ploeg's gains and the
+    timeout are CACCParams' own defaults (0.2, 0.7, 0.3 s) unless given.  Every value here is
+    different from both classes' defaults, so a field taken from the wrong place shows."""
+    from cosim.control.cacc import CACCParams
+
+    p = ControllerParams(time_headway=1.1, standstill_gap=4.0, kp=0.9, comfort_decel=1.2, radar_range=120.0,
+                         min_gap_floor=2.5, reaction_time=0.4, max_decel=4.5, a_min=-4.0, a_max=2.0)
+    c = CACCParams.from_controller(p)
+    assert (c.time_headway, c.standstill_gap, c.speed_gain, c.comfort_decel, c.radar_range) == (1.1, 4.0, 0.9, 1.2,
+                                                                                                120.0)
+    assert (c.min_gap_floor, c.reaction_time, c.max_decel, c.a_min, c.a_max) == (2.5, 0.4, 4.5, -4.0, 2.0)
+    assert (c.kp, c.kd, c.timeout, c.degraded_time_headway, c.headway_rate) == (0.2, 0.7, 0.3, None, 0.2)
+    # the block's cacc table and v2v timeout override, and may override a shared field too
+    c = CACCParams.from_controller(p, kp=0.3, kd=0.6, timeout=0.5, degraded_time_headway=1.4, time_headway=0.6)
+    assert (c.kp, c.kd, c.timeout, c.degraded_time_headway, c.time_headway) == (0.3, 0.6, 0.5, 1.4, 0.6)
+    assert c.standstill_gap == 4.0 and c.speed_gain == 0.9
