@@ -163,11 +163,12 @@ def test_controller_choices_are_named_in_their_messages():
 
 
 def test_controller_variants():
-    """for_controller: edacc has every function; acc loses Speed_Limit and Flat; cc also the leader."""
-    want = {"edacc": (True, True, True), "acc": (True, False, False), "cc": (False, False, False)}
-    for name, (leader, limit, flat) in want.items():
+    """for_controller (its docstring): edacc has every function; acc loses Speed_Limit, Flat and the
+    cut-in handling (the paper's ACC, its CTH law at full gain on every cut-in); cc also the leader."""
+    want = {"edacc": (True, True, True, True), "acc": (True, False, False, False), "cc": (False, False, False, False)}
+    for name, (leader, limit, flat, cut_in) in want.items():
         p = ControllerParams.for_controller(name, time_headway=2.0)
-        assert (p.use_leader, p.use_speed_limit, p.use_flat) == (leader, limit, flat), name
+        assert (p.use_leader, p.use_speed_limit, p.use_flat, p.cut_in_handling) == (leader, limit, flat, cut_in), name
         assert p.time_headway == 2.0  # keywords pass through
     paper = ControllerParams.paper(time_headway=1.2)
     assert (paper.kp, paper.ki, paper.reference_filter, paper.time_headway) == (0.473, 6.782, False, 1.2)  # Eq. 13
@@ -647,3 +648,134 @@ def test_cacc_from_controller_takes_the_blocks_spacing_sensing_and_limits():
     c = CACCParams.from_controller(p, kp=0.3, kd=0.6, timeout=0.5, degraded_time_headway=1.4, time_headway=0.6)
     assert (c.kp, c.kd, c.timeout, c.degraded_time_headway, c.time_headway) == (0.3, 0.6, 0.5, 1.4, 0.6)
     assert c.standstill_gap == 4.0 and c.speed_gain == 0.9
+
+
+# ============================================================================ the lag plant's numpy path
+def _lag_speed(t, v0, a0, u, tau):
+    """Eq. 12 with u held from t = 0, integrated exactly: v(t) = v0 + u t + (a0 - u) tau (1 - e^(-t/tau))."""
+    return v0 + u * t + (a0 - u) * tau * (1.0 - math.exp(-t / tau))
+
+
+def test_lag_plant_brakes_to_a_stop_and_stays_at_rest():
+    """LagPlant (the numpy model, Eq. 12): braking at u = -4 m/s^2 from 2 m/s, the speed follows the
+    exact lag solution until it reaches zero (at t ~ 0.93 s, from 4 - 4 t - 2 e^(-2 t) = 0), then the car
+    stands: v = 0 exactly (never negative, no creep), and at rest the acceleration is 0, not the
+    braking command (a car held by its brakes does not accelerate)."""
+    from cosim.vehicle.driveline import LagPlant
+
+    pl = LagPlant(vp.paper_car(), [2.0, 2.0], dt=0.01, tau=0.5)
+    pl.advance(np.array([-4.0, -4.0]), 0.0, 0.5)
+    np.testing.assert_allclose(pl.v, _lag_speed(0.5, 2.0, 0.0, -4.0, 0.5), rtol=1e-12)
+    assert np.all(pl.a < 0)
+    pl.advance(np.array([-4.0, -4.0]), 0.0, 1.5)  # past the stop at 0.93 s
+    np.testing.assert_array_equal(pl.v, [0.0, 0.0])
+    np.testing.assert_array_equal(pl.a, [0.0, 0.0])
+    pl.advance(np.array([-4.0, -1.0]), 0.0, 1.0)  # still braking: still at rest
+    np.testing.assert_array_equal(pl.v, [0.0, 0.0])
+    np.testing.assert_array_equal(pl.a, [0.0, 0.0])
+    # and it drives off again from rest: the lag solution from v = 0, a = 0
+    pl.advance(np.array([1.0, 1.0]), 0.0, 1.0)
+    np.testing.assert_allclose(pl.v, _lag_speed(1.0, 0.0, 0.0, 1.0, 0.5), rtol=1e-12)
+    # a substep that ends exactly at v = 0 (a = u = -4 m/s^2 held: v_next = 0.04 - 4 * 0.01 = 0.0 to the
+    # last bit) also leaves the car at rest with a = 0, not still braking
+    pl = LagPlant(vp.paper_car(), [0.04], dt=0.01, tau=0.5)
+    pl.a[:] = -4.0
+    pl.advance(np.array([-4.0]), 0.0, 0.01)
+    assert pl.v[0] == 0.0 and pl.a[0] == 0.0
+
+
+@pytest.mark.parametrize("compiled", [False, True], ids=["numpy", "kernel"])
+def test_lag_vehicle_follows_a_des_engaged_and_coasts_on_the_road_load(compiled):
+    """LagVehicle.actuate (both paths): an engaged host follows a_des through Eq. 12 exactly; a host
+    not engaged coasts with u = -F_road / m, F_road = c_ad v^2 + C_r m g cos(theta) + m g sin(theta)
+    (Eq. 2 and 4 and the grade, written out here from the parameters, C_r x rolling_factor with a
+    flat tyre).  The lag plant has no gearbox, engine or brake: the actuation reports gear 0, NaN
+    engine speed and throttle, and zero brake torque."""
+    from cosim.control.plants import LagVehicle
+
+    car = vp.paper_car()
+    pl = LagVehicle(car, [20.0, 20.0, 20.0], tau=0.5, compiled=compiled)
+    grade = np.array([0.0, 0.03, 0.0])
+    flat = np.array([False, False, True])
+    v, m, g = 20.0, car.mass, car.gravity
+    c_ad = 0.5 * car.air_density * car.frontal_area * car.drag_coefficient
+    cr = np.array([car.rolling_coefficient, car.rolling_coefficient, car.rolling_coefficient * car.flat.rolling_factor])
+    u_coast = -(c_ad * v * v + cr * m * g * np.cos(grade) + m * g * np.sin(grade)) / m
+    engaged = np.array([True, False, False])
+    act = pl.actuate(np.full(3, 1.5), engaged, grade, flat, 0.01)  # one substep: u held over it
+    expected = [_lag_speed(0.01, v, 0.0, 1.5, 0.5)] + [_lag_speed(0.01, v, 0.0, u, 0.5) for u in u_coast[1:]]
+    np.testing.assert_allclose(act.v_next, expected, rtol=1e-12)
+    np.testing.assert_allclose(pl.v, expected, rtol=1e-12)
+    np.testing.assert_allclose(pl.model.coast_input(grade), -(c_ad * pl.v ** 2 + cr * m * g * np.cos(grade)
+                                                            + m * g * np.sin(grade)) / m, rtol=1e-12)
+    np.testing.assert_array_equal(pl.model.flat, flat)
+    np.testing.assert_array_equal(act.gear, [0, 0, 0])
+    assert np.all(np.isnan(act.engine_speed)) and np.all(np.isnan(act.throttle))
+    np.testing.assert_array_equal(act.brake_torque, [0.0, 0.0, 0.0])
+
+
+@pytest.mark.parametrize("compiled", [False, True], ids=["numpy", "kernel"])
+def test_driveline_actuation_reports_the_start_of_the_step(compiled):
+    """DrivelineVehicle.actuate (both paths): the actuator columns are those at the start of the step
+    (docs: the log's convention, cosim.control.plants): the brake torque, the engine speed and the
+    1-based gear the plant had before it advanced, and the flat-tyre flag is taken into the plant."""
+    from cosim.control.plants import DrivelineVehicle
+
+    pl = DrivelineVehicle(vp.paper_car(), [15.0, 15.0], compiled=compiled)
+    flat = np.array([False, True])
+    for a_des in (-3.0, -3.0, 1.0):  # braking builds brake torque through its lag, then releases it
+        before = pl.model.brake.copy(), pl.model.engine_speed.copy(), pl.model.gear.copy()
+        act = pl.actuate(np.full(2, a_des), np.ones(2, bool), np.zeros(2), flat, 0.1)
+        np.testing.assert_array_equal(act.brake_torque, before[0])
+        np.testing.assert_array_equal(act.engine_speed, before[1])
+        np.testing.assert_array_equal(act.gear, before[2] + 1)
+        np.testing.assert_array_equal(pl.model.flat, flat)
+        assert np.all(act.gear >= 1)
+    assert np.all(act.brake_torque > 0)  # the last step started with the brakes still applied
+
+
+def test_without_engine_lag_is_the_same_car_named_for_it():
+    """without_engine_lag: the paper's driveline (instantaneous engine torque) of the same car, every
+    other parameter unchanged; its name says so (the name labels the preset in logs and test ids)."""
+    import dataclasses
+
+    for make in (vp.paper_car, vp.phem_eu4_gasoline):
+        p = make()
+        q = vp.without_engine_lag(p)
+        assert q.engine_lag is None and p.engine_lag is not None
+        assert q.name == p.name + "-no-engine-lag"
+        assert dataclasses.replace(q, name=p.name, engine_lag=p.engine_lag) == p
+
+
+def test_table_check_messages_are_exactly_one_line():
+    """_check_table's refusal of duplicate priorities is the one line the docs quote, nothing around it."""
+    from cosim.control import fsm
+    from cosim.control.modes import Mode
+
+    with pytest.raises(ValueError, match=r"^state machine: priorities must be unique$"):
+        fsm._check_table(fsm.TABLE + (fsm.Transition(fsm._m(Mode.CRUISE), Mode.TRAIL, "set", 0),))
+
+
+def test_cacc_safety_brake_close_in_keeps_its_room_floor():
+    """The CACC's safety brake within a few metres (gap - floor/2 between 0.5 m and 1.5 m, the host a
+    little faster than its leader): the kinematic term -(v^2 - v_l^2) / (2 max(gap - floor/2, 0.5)),
+    against the scalar reference law above, one step from rest of the filter."""
+    from cosim.control.cacc import CACC, CACCParams
+    from cosim.control.edacc import Measurements
+    from cosim.v2v import Received
+
+    p = CACCParams()
+    gap = np.array([1.2, 1.6, 2.0, 2.4, 0.9])
+    v = np.array([3.0, 3.0, 2.5, 3.5, 2.0])
+    vl = v - np.array([0.5, 0.3, 0.4, 0.8, 0.2])
+    n, dt = gap.size, 0.1
+    c = CACC(p, n)
+    m = Measurements.free_road(n, v, np.full(n, 30.0), gap=gap, v_leader=vl)
+    d = c.step(m, dt, Received(np.zeros(n), np.full(n, 0.05), np.ones(n, bool)), a_meas=np.zeros(n))
+    for i in range(n):
+        st = {"u": 0.0, "v_prev": math.nan, "h": p.time_headway, "degraded": False, "engaged_time": 0.0}
+        want = _cacc_reference(p, st, v[i], gap[i], vl[i], 30.0, math.inf, True, False, 0.0, 0.05, dt, 0.0)
+        assert int(d.mode[i]) == want[0]
+        assert d.a_des[i] == pytest.approx(want[1], rel=1e-12, abs=1e-12)
+    room = np.maximum(gap - 0.5 * p.min_gap_floor, 0.5)
+    np.testing.assert_allclose(d.a_des, np.maximum(-(v * v - vl * vl) / (2.0 * room), p.a_min), rtol=1e-12)
