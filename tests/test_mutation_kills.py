@@ -254,6 +254,7 @@ def test_presets_by_name_and_single_gear():
     for k in (1, p.gearbox.n_gears):
         one = vp.single_gear(p, k)
         assert one.gearbox.ratios == (p.gearbox.ratios[k - 1],) and one.name == f"paper-car-gear{k}"
+        assert one.gearbox.source == f"gear {k} of paper-car"  # every parameter names its source
     for k in (0, p.gearbox.n_gears + 1):
         with pytest.raises(ValueError, match=f"gear must be 1..{p.gearbox.n_gears}"):
             vp.single_gear(p, k)
@@ -779,3 +780,40 @@ def test_cacc_safety_brake_close_in_keeps_its_room_floor():
         assert d.a_des[i] == pytest.approx(want[1], rel=1e-12, abs=1e-12)
     room = np.maximum(gap - 0.5 * p.min_gap_floor, 0.5)
     np.testing.assert_allclose(d.a_des, np.maximum(-(v * v - vl * vl) / (2.0 * room), p.a_min), rtol=1e-12)
+
+
+def test_rhs_state_follows_the_engine_model():
+    """rhs/output (nlsys convention, docs/model.md): without an engine lag the state is [v, T_br] and dx
+    has those two rows; with the lag the state needs the engine torque as a third row, and a
+    two-row state is refused with the one line that says so."""
+    from cosim.vehicle.driveline import DrivelineParams, output, rhs
+
+    gear, flat = np.array([2]), np.array([False])
+    u = (np.array([0.3]), np.array([0.0]), np.array([0.0]))
+    no_lag = DrivelineParams(vp.without_engine_lag(vp.paper_car()), gear, flat)
+    dx = rhs(0.0, np.array([[15.0], [0.0]]), u, no_lag)
+    assert dx.shape == (2, 1)
+    dx3 = rhs(0.0, np.array([[15.0], [0.0], [0.0]]), u, no_lag)  # a third row is accepted, and stays 0
+    assert dx3.shape == (3, 1) and dx3[2, 0] == 0.0 and np.array_equal(dx3[:2], dx)
+    lagged = DrivelineParams(vp.paper_car(), gear, flat)
+    msg = r"^a vehicle with an engine lag has the state x = \[v, brake_torque, engine_torque\]$"
+    for f in (rhs, output):
+        with pytest.raises(ValueError, match=msg):
+            f(0.0, np.array([[15.0], [0.0]]), u, lagged)
+
+
+@pytest.mark.parametrize("make", [vp.paper_car, vp.phem_eu4_gasoline])
+def test_llc_holds_a_stopped_car_with_the_brake(make):
+    """DrivelineLLC at standstill: a car at rest does not roll back on its road load (rolling resistance
+    is static friction there), so the coast-down boundary is 0 m/s^2, and any a_des below it by more
+    than the hysteresis band (0.05 m/s^2) is the brake side, with the throttle at 0 (a car that
+    waits at a stop is held by its brakes, it does not creep against them)."""
+    from cosim.control.lower import DrivelineLLC
+    from cosim.vehicle.driveline import DrivelinePlant
+
+    car = make()
+    plant = DrivelinePlant(car, [0.0, 0.0, 0.0])
+    llc = DrivelineLLC(car, 3)
+    throttle, brake = llc.command(np.array([-0.1, -0.5, -2.0]), np.ones(3, bool), plant, np.zeros(3), 0.1)
+    assert np.all(brake[1:] > 0.0), brake  # (at -0.1 the nominal road load, C_r g ~ 0.1 m/s^2, may suffice)
+    np.testing.assert_array_equal(throttle, [0.0, 0.0, 0.0])
