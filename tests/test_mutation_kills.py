@@ -817,3 +817,24 @@ def test_llc_holds_a_stopped_car_with_the_brake(make):
     throttle, brake = llc.command(np.array([-0.1, -0.5, -2.0]), np.ones(3, bool), plant, np.zeros(3), 0.1)
     assert np.all(brake[1:] > 0.0), brake  # (at -0.1 the nominal road load, C_r g ~ 0.1 m/s^2, may suffice)
     np.testing.assert_array_equal(throttle, [0.0, 0.0, 0.0])
+
+
+def test_stopping_decel_is_d_min_solved_for_the_deceleration():
+    """edacc.stopping_decel (the Flat law's kinematic term), against its docstring's formula worked by
+    hand: b = (v^2 - v_l^2) / (2 (gap - floor/2 - T v)), T = reaction_time + actuator lag, the room
+    at least 0.5 m; 0 where the host is not faster; NaN without a leader.  Floor 2 m, T = 0.3 + 0.5 s."""
+    from cosim.control.edacc import stopping_decel
+
+    p = ControllerParams(actuator_lag=0.5)
+    assert (p.min_gap_floor, p.reaction_time, p.lag) == (2.0, 0.3, 0.5)
+    v = np.array([20.0, 20.0, 20.0, 10.0, 20.0, 5.0])
+    vl = np.array([10.0, 10.0, 10.0, 12.0, np.nan, 0.0])
+    gap = np.array([40.0, 18.0, 10.0, 30.0, np.inf, 12.0])
+    want = [-300.0 / (2 * 23.0),  # room 40 - 1 - 0.8 * 20 = 23 m
+            -300.0 / (2 * 1.0),  # room 18 - 1 - 16 = 1 m
+            -300.0 / (2 * 0.5),  # 10 - 1 - 16 < 0.5: the floor of the room
+            0.0,  # slower than the leader: no kinematic braking
+            np.nan,  # no leader
+            -25.0 / (2 * 7.0)]  # room 12 - 1 - 0.8 * 5 = 7 m, a stopped leader
+    got = stopping_decel(v, vl, gap, p)
+    np.testing.assert_allclose(got, want, rtol=1e-12)
