@@ -838,3 +838,33 @@ def test_stopping_decel_is_d_min_solved_for_the_deceleration():
             -25.0 / (2 * 7.0)]  # room 12 - 1 - 0.8 * 5 = 7 m, a stopped leader
     got = stopping_decel(v, vl, gap, p)
     np.testing.assert_allclose(got, want, rtol=1e-12)
+
+
+@pytest.mark.parametrize("make", [vp.paper_car, vp.phem_eu4_gasoline])
+def test_llc_lock_up_step_keeps_at_least_the_coupled_share_of_a_des(make):
+    """The LLC's lock-up step (tests/test_driveline.py bounds it from above: never more than a_des) from
+    below: the throttle held is the slipping side's inversion (engine at idle, the decoupled mass
+    m_slip = m_eff without I_e / (R r)^2), which gives a_des while the converter slips; once it locks
+    up the same engine torque drives the heavier coupled car (m_coupled), at a_des m_slip / m_coupled.
+    So the step's mean acceleration is at least a_des m_slip / m_coupled (0.82 for the paper car, 0.56
+    for the PHEMlight car in 1st gear), less 0.005 for the road load's change within the step."""
+    from cosim.control.lower import DrivelineLLC
+    from cosim.vehicle.driveline import DrivelinePlant, effective_mass
+
+    car = vp.without_engine_lag(make())
+    R, r = car.gearbox.R[0], car.wheel_radius
+    share = float(effective_mass(R, r, False, car) / effective_mass(R, r, True, car))
+    v_lock = float(vp.launch_speed(car))
+    v0 = np.linspace(0.0, v_lock + 0.6, 400)
+    n, lowest = v0.size, np.inf
+    for grade in (-0.05, 0.0, 0.05):
+        for a in np.linspace(0.5, 2.45, 14):
+            plant = DrivelinePlant(car, v0, dt=0.01)
+            plant.gear[:] = 0
+            g = np.full(n, grade)
+            th, br = DrivelineLLC(car, n).command(np.full(n, a), np.ones(n, bool), plant, g, 0.1)
+            plant.advance(th, br, g, 0.1)
+            locked = (v0 < v_lock) & (plant.v > v_lock)
+            if locked.any():
+                lowest = min(lowest, float(((plant.v - v0)[locked] / 0.1 / a).min()))
+    assert share - 0.005 <= lowest <= 1.0, (share, lowest)
