@@ -868,3 +868,53 @@ def test_llc_lock_up_step_keeps_at_least_the_coupled_share_of_a_des(make):
             if locked.any():
                 lowest = min(lowest, float(((plant.v - v0)[locked] / 0.1 / a).min()))
     assert share - 0.005 <= lowest <= 1.0, (share, lowest)
+
+
+def test_leader_accel_is_the_filtered_difference_quotient():
+    """edacc.leader_accel against its docstring: (v_l(k) - v_l(k-1)) / dt through a first-order low-pass
+    of time constant T_a (weight w = 1 - e^(-dt/T_a) on the new value; T_a = 0: w = 1); 0 without both
+    readings or where |quotient| exceeds leader_accel_bound (a bound reached exactly still counts)."""
+    from cosim.control.edacc import leader_accel
+
+    p = ControllerParams(leader_accel_filter=0.2, leader_accel_bound=4.0)
+    dt = 0.5
+    w = 1.0 - math.exp(-dt / 0.2)
+    a_prev = np.array([0.5, 0.5, 0.5, 0.5, -1.0, 0.3])
+    vl_prev = np.array([10.0, np.nan, 10.0, 10.0, 10.0, 8.0])
+    vl = np.array([9.0, 9.0, np.nan, 13.0, 12.0, 6.0])
+    # quotients: -2, NaN, NaN, 6 (beyond 4: a new target), 4 (the bound exactly), -4 (the bound exactly)
+    want = [0.5 + w * (-2.0 - 0.5), 0.0, 0.0, 0.0, -1.0 + w * (4.0 + 1.0), 0.3 + w * (-4.0 - 0.3)]
+    np.testing.assert_allclose(leader_accel(a_prev, vl_prev, vl, dt, p), want, rtol=1e-12)
+    # T_a = 0: no filter, the quotient itself
+    p0 = ControllerParams(leader_accel_filter=0.0, leader_accel_bound=4.0)
+    np.testing.assert_allclose(leader_accel(a_prev, vl_prev, vl, dt, p0), [-2.0, 0.0, 0.0, 0.0, 4.0, -4.0],
+                               rtol=1e-12)
+
+
+def test_following_decel_is_the_brake_laws_kinematics_by_hand():
+    """edacc.following_decel (the Brake law's kinematic term, docs/controller.md, Brake) against its
+    docstring's two conditions worked by hand: floor 2 m (f2 = 1 m), T = reaction_time + lag = 0.3 + 0.2 s.
+    b_stop = v^2 / (2 (gap - f2 - T v + v_l^2 / (2 b_l))), b_match = b_l + dv1^2 / (2 (gap - f2 - (v - v_l) T
+    - b_l T^2 / 2)), dv1 = v - v_l + b_l T; b_match counts where the speeds match while the leader still
+    moves; rooms at least 0.5 m."""
+    from cosim.control.edacc import following_decel
+
+    p = ControllerParams(actuator_lag=0.2)
+    assert (p.min_gap_floor, p.reaction_time + p.lag) == (2.0, 0.5)
+    cases = [  # (v, vl, gap, b_l, b by hand)
+        # leader holding its speed: its stopping distance is infinite, b_stop = 0; the match:
+        # dv1 = 10, room 50 - 1 - 10 * 0.5 = 44 m
+        (20.0, 10.0, 50.0, 0.0, 100.0 / (2 * 44.0)),
+        # leader braking at 4: it stops (10 - 4 t_m < 0) before the speeds would match: b_stop,
+        # room 30 - 1 - 0.5 * 20 + 100 / 8 = 31.5 m
+        (20.0, 10.0, 30.0, 4.0, 400.0 / (2 * 31.5)),
+        # leader braking at 0.5, still moving at the match: dv1 = 10 + 0.25, room 40 - 1 - 5 - 0.0625,
+        # b_match = 0.5 + 10.25^2 / (2 * 33.9375) = 2.048 > b_stop = 900 / (2 * 424) = 1.061
+        (30.0, 20.0, 40.0, 0.5, 0.5 + 10.25 ** 2 / (2 * 33.9375)),
+        # a stopped leader (no stopping distance): b_stop, room 30 - 1 - 0.5 * 10 = 24 m
+        (10.0, 0.0, 30.0, 0.0, 100.0 / (2 * 24.0)),
+        # too close: the match's room is its floor of 0.5 m
+        (20.0, 10.0, 5.0, 0.0, 100.0 / (2 * 0.5)),
+    ]
+    v, vl, gap, b_l, b = (np.array(c) for c in zip(*cases))
+    np.testing.assert_allclose(following_decel(v, vl, gap, b_l, p), -b, rtol=1e-12)
