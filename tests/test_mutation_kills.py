@@ -918,3 +918,28 @@ def test_following_decel_is_the_brake_laws_kinematics_by_hand():
     ]
     v, vl, gap, b_l, b = (np.array(c) for c in zip(*cases))
     np.testing.assert_allclose(following_decel(v, vl, gap, b_l, p), -b, rtol=1e-12)
+
+
+@pytest.mark.parametrize("make", [vp.paper_car, vp.phem_eu4_gasoline])
+def test_llc_lock_up_step_downhill_at_a_small_a_des(make):
+    """Lock-up steps downhill (grade -5 % and -8 %) at a small a_des (0.05-0.4 m/s^2), where the slipping
+    side's demand m_slip a_des + F_road is negative (gravity pulls harder than a_des asks): the LLC still
+    gives finite commands, a throttle in [0, 1], a brake torque >= 0, and never both pedals."""
+    from cosim.control.lower import DrivelineLLC
+    from cosim.vehicle.driveline import DrivelinePlant
+
+    car = vp.without_engine_lag(make())
+    v_lock = float(vp.launch_speed(car))
+    v0 = np.linspace(0.0, v_lock + 0.6, 400)
+    n, locked = v0.size, 0
+    for grade in (-0.08, -0.05):
+        for a in (0.05, 0.1, 0.2, 0.3, 0.4):
+            plant = DrivelinePlant(car, v0, dt=0.01)
+            plant.gear[:] = 0
+            g = np.full(n, grade)
+            th, br = DrivelineLLC(car, n).command(np.full(n, a), np.ones(n, bool), plant, g, 0.1)
+            assert np.all(np.isfinite(th) & np.isfinite(br))
+            assert np.all((th >= 0.0) & (th <= 1.0) & (br >= 0.0)) and not np.any((th > 0.0) & (br > 0.0))
+            plant.advance(th, br, g, 0.1)
+            locked += int(((v0 < v_lock) & (plant.v > v_lock)).sum())
+    assert locked >= 10, locked  # steps that do lock up
