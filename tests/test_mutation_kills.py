@@ -943,3 +943,48 @@ def test_llc_lock_up_step_downhill_at_a_small_a_des(make):
             plant.advance(th, br, g, 0.1)
             locked += int(((v0 < v_lock) & (plant.v > v_lock)).sum())
     assert locked >= 10, locked  # steps that do lock up
+
+
+def test_distances_by_hand():
+    """EDACC.distances (paper Sec. 3.1, docs/controller.md Sec. 1) worked by hand, lag 0.5 s:
+    d_des = d0 + h v; d_min = floor + (t_r + lag) v + (v^2 - v_l^2)+ / (2 b_max) (the closing-speed
+    term only where the host is faster; a missing leader counts as one at the host's speed);
+    d_max = max(d_des + margin, d0 + h_max v, d_des + (v^2 - v_l^2)+ / (2 b_comfort))."""
+    from cosim.control.edacc import EDACC
+
+    p = ControllerParams(actuator_lag=0.5)
+    d0, h, floor, T, b, margin, h_max, bc = 5.0, 1.5, 2.0, 0.8, 4.9, 10.0, 3.0, 1.5
+    assert (p.standstill_gap, p.time_headway, p.min_gap_floor, p.reaction_time + p.lag, p.max_decel,
+            p.max_gap_margin, p.max_headway, p.comfort_decel) == (d0, h, floor, T, b, margin, h_max, bc)
+    v = np.array([20.0, 20.0, 20.0, 2.0, 0.0])
+    vl = np.array([10.0, 25.0, np.nan, 1.0, 0.0])
+    c2 = np.array([300.0, 0.0, 0.0, 3.0, 0.0])  # (v^2 - v_l^2)+
+    d_des, d_min, d_max = EDACC(p, 5).distances(v, vl)
+    np.testing.assert_allclose(d_des, d0 + h * v, rtol=1e-12)
+    np.testing.assert_allclose(d_min, floor + T * v + c2 / (2 * b), rtol=1e-12)
+    want_max = np.maximum.reduce([d0 + h * v + margin, d0 + h_max * v, d0 + h * v + c2 / (2 * bc)])
+    np.testing.assert_allclose(d_max, want_max, rtol=1e-12)
+    # which term is the largest, case by case: closing (20 vs 10: 35 + 100 = 135 > 65 > 45), the 3-s
+    # headway (65 > 45), the margin at low speed (8 + 10 = 18 > 11 and > 8 + 1)
+    np.testing.assert_allclose(d_max[[0, 1, 3, 4]], [135.0, 65.0, 18.0, 15.0], rtol=1e-12)
+
+
+def test_matching_decel_and_the_flat_emergency_by_hand():
+    """matching_decel: b = (v - v_l)+^2 / (2 (gap - floor/2 - T (v - v_l)+)), the room at least 0.5 m,
+    T = 0.3 + 0.2 s; flat_emergency: the matching deceleration where it is beyond flat_emergency_decel
+    (3 m/s^2), else the Flat law's own command (NaN, no leader, counts as no need)."""
+    from cosim.control.edacc import flat_emergency, matching_decel
+
+    p = ControllerParams(actuator_lag=0.2)
+    v = np.array([20.0, 20.0, 10.0, 20.0, 20.0])
+    vl = np.array([10.0, 10.0, 12.0, np.nan, 0.0])
+    gap = np.array([30.0, 10.0, 20.0, np.inf, 45.0])
+    # rooms: 30 - 1 - 5 = 24; 10 - 1 - 5 = 4; no closing; -; 45 - 1 - 10 = 34
+    want = [-100.0 / 48.0, -100.0 / 8.0, 0.0, np.nan, -400.0 / 68.0]
+    a_m = matching_decel(v, vl, gap, p)
+    np.testing.assert_allclose(a_m, want, rtol=1e-12)
+    a_flat = np.full(5, -1.5)
+    # beyond 3 m/s^2: hosts 1 (12.5) and 4 (5.9); host 0 needs 2.08 (< 3): the Flat law's own -1.5
+    np.testing.assert_allclose(flat_emergency(a_flat, a_m, p), [-1.5, -12.5, -1.5, -1.5, -400.0 / 68.0], rtol=1e-12)
+    # exactly at the threshold the Flat law's own command still holds
+    assert flat_emergency(np.array([-1.5]), np.array([-3.0]), p)[0] == -1.5
