@@ -986,5 +986,7 @@ def test_matching_decel_and_the_flat_emergency_by_hand():
     a_flat = np.full(5, -1.5)
     # beyond 3 m/s^2: hosts 1 (12.5) and 4 (5.9); host 0 needs 2.08 (< 3): the Flat law's own -1.5
     np.testing.assert_allclose(flat_emergency(a_flat, a_m, p), [-1.5, -12.5, -1.5, -1.5, -400.0 / 68.0], rtol=1e-12)
+    # a room between the floor 0.5 m and 1.5 m: gap 7 m, 7 - 1 - 5 = 1 m
+    assert matching_decel(np.array([20.0]), np.array([10.0]), np.array([7.0]), p)[0] == pytest.approx(-50.0, rel=1e-12)
     # exactly at the threshold the Flat law's own command still holds
     assert flat_emergency(np.array([-1.5]), np.array([-3.0]), p)[0] == -1.5
