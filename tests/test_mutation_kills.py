@@ -915,6 +915,13 @@ def test_following_decel_is_the_brake_laws_kinematics_by_hand():
         (10.0, 0.0, 30.0, 0.0, 100.0 / (2 * 24.0)),
         # too close: the match's room is its floor of 0.5 m
         (20.0, 10.0, 5.0, 0.0, 100.0 / (2 * 0.5)),
+        # a slow leader (1 m/s) braking at 0.5 stops first: its 1 m of stopping distance counts,
+        # room 20 - 1 - 5 + 1 = 15 m
+        (10.0, 1.0, 20.0, 0.5, 100.0 / (2 * 15.0)),
+        # a stopped leader 7 m ahead: room 7 - 1 - 5 = 1 m (between the floor 0.5 m and 1.5 m)
+        (10.0, 0.0, 7.0, 0.0, 100.0 / (2 * 1.0)),
+        # a faster leader holding its speed: no braking
+        (10.0, 15.0, 30.0, 0.0, 0.0),
     ]
     v, vl, gap, b_l, b = (np.array(c) for c in zip(*cases))
     np.testing.assert_allclose(following_decel(v, vl, gap, b_l, p), -b, rtol=1e-12)
