@@ -997,3 +997,66 @@ def test_matching_decel_and_the_flat_emergency_by_hand():
     assert matching_decel(np.array([20.0]), np.array([10.0]), np.array([7.0]), p)[0] == pytest.approx(-50.0, rel=1e-12)
     # exactly at the threshold the Flat law's own command still holds
     assert flat_emergency(np.array([-1.5]), np.array([-3.0]), p)[0] == -1.5
+
+
+@pytest.mark.parametrize("make", [vp.paper_car, vp.phem_eu4_gasoline])
+def test_llc_brake_counts_the_engine_torque_decaying_over_the_step(make):
+    """Eq. 18 (corrected) with the engine lag (docs: lower.py): braking just after the throttle, the engine
+    torque T still above the motoring torque T_m decays towards it at the rate q = w (k1 + k2 w)
+    (EngineLag.rate), and the brake command counts its mean over the step, T_m + (T - T_m) (1 - e^-x) / x,
+    x = q dt.  Reference: that mean with the exact exponential (the LLC uses a Pade form, within 0.1 %
+    for x <= 1), the rest of Eq. 18 from the model's own force functions at the mid-step speed."""
+    from cosim.control.lower import DrivelineLLC
+    from cosim.vehicle.driveline import DrivelinePlant, effective_mass, kinematics, resistance, tractive_force
+
+    car = make()
+    v0 = np.array([10.0, 15.0, 20.0])
+    plant = DrivelinePlant(car, v0)
+    plant.gear[:] = [1, 2, 3]
+    plant.engine_torque[:] = 120.0  # N*m: the throttle was open until now
+    a_des, dt = -2.0, 0.1
+    llc = DrivelineLLC(car, 3)
+    th, br = llc.command(np.full(3, a_des), np.ones(3, bool), plant, np.zeros(3), dt)
+    v = v0 + 0.5 * dt * a_des
+    flat = np.zeros(3, bool)
+    R, r, _, w_e, coupled = kinematics(v, plant.gear, car, flat)
+    t_m = car.engine.motoring(w_e)
+    x = w_e * (car.engine_lag.k1 + car.engine_lag.k2 * w_e) * dt
+    assert np.all(x <= 1.0)
+    t_mean = t_m + (120.0 - t_m) * (1.0 - np.exp(-x)) / x
+    f_act = tractive_force(t_mean, R, r, coupled, car)
+    want = r * (f_act - resistance(v, 0.0, car, flat) - effective_mass(R, r, coupled, car) * a_des)
+    assert np.all(th == 0.0) and np.all(want > 0.0)
+    # 0.1 % of the engine's share of the brake torque: the Pade form's error
+    np.testing.assert_allclose(br, want, atol=1e-3 * float(np.max(np.abs(r * tractive_force(120.0 - t_m, R, r, coupled,
+                                                                                          car)))))
+
+
+def test_llc_pedal_hysteresis_and_interlock_at_rest():
+    """DrivelineLLC's pedal logic (lower.py's docstring) at standstill, where the coast boundary is 0: a
+    car asked to drive off (a_des = 0.5) gets throttle and no brake; once braking, a_des inside the
+    hysteresis band (0 +- 0.05 m/s^2) keeps the brake side, above it releases it; and the interlock
+    keeps the throttle at 0 while any brake torque is left (here 0.5 N*m), so never both pedals."""
+    from cosim.control.lower import DrivelineLLC
+    from cosim.vehicle.driveline import DrivelinePlant
+
+    car = vp.paper_car()
+    on, zero = np.ones(1, bool), np.zeros(1)
+    plant = DrivelinePlant(car, [0.0])
+    llc = DrivelineLLC(car, 1)
+    llc.command(np.array([0.0]), on, plant, zero, 0.1)  # on the boundary, inside the band: the side it was on
+    assert not llc.braking[0]
+    th, br = llc.command(np.array([0.5]), on, plant, zero, 0.1)
+    assert th[0] > 0.0 and br[0] == 0.0 and not llc.braking[0]
+    llc.command(np.array([-1.0]), on, plant, zero, 0.1)
+    assert llc.braking[0]
+    llc.command(np.array([0.0]), on, plant, zero, 0.1)  # inside the band: still the brake side
+    assert llc.braking[0]
+    th, br = llc.command(np.array([0.1]), on, plant, zero, 0.1)  # above the band: released
+    assert not llc.braking[0] and br[0] == 0.0
+    plant.brake[:] = 0.5  # N*m still applied (the brake lag)
+    th, br = llc.command(np.array([1.0]), on, plant, zero, 0.1)
+    assert th[0] == 0.0 and br[0] == 0.0
+    plant.brake[:] = 0.0
+    th, _ = llc.command(np.array([1.0]), on, plant, zero, 0.1)
+    assert th[0] > 0.0
