@@ -1060,3 +1060,21 @@ def test_llc_pedal_hysteresis_and_interlock_at_rest():
     plant.brake[:] = 0.0
     th, _ = llc.command(np.array([1.0]), on, plant, zero, 0.1)
     assert th[0] > 0.0
+
+
+def test_lookahead_is_the_braking_profile_to_a_lower_limit():
+    """EDACC.lookahead (its docstring): before a lower limit v_n at distance d, the profile
+    sqrt(v_n^2 + 2 b d), b = limit_decel (1 m/s^2), i.e. braking at b from it reaches v_n at the sign
+    (d < 0, past the sign: d = 0); inf for a higher or no limit ahead, and for controllers without
+    Speed_Limit or with the look-ahead off."""
+    from cosim.control.edacc import EDACC, Measurements
+
+    v_lim = np.array([25.0, 25.0, 25.0, 25.0, np.inf])
+    nxt = np.array([15.0, 15.0, 30.0, np.inf, 20.0])
+    dist = np.array([100.0, -5.0, 50.0, np.inf, 72.0])
+    m = Measurements.free_road(5, np.full(5, 20.0), np.full(5, 30.0), v_limit=v_lim, next_limit=nxt,
+                               next_limit_dist=dist)
+    want = [math.sqrt(225.0 + 200.0), 15.0, math.inf, math.inf, math.sqrt(400.0 + 144.0)]
+    np.testing.assert_allclose(EDACC(ControllerParams(), 5).lookahead(m), want, rtol=1e-12)
+    for p in (ControllerParams(limit_lookahead=False), ControllerParams.for_controller("acc")):
+        np.testing.assert_array_equal(EDACC(p, 5).lookahead(m), np.full(5, np.inf))
