@@ -922,6 +922,18 @@ def test_following_decel_is_the_brake_laws_kinematics_by_hand():
         (10.0, 0.0, 7.0, 0.0, 100.0 / (2 * 1.0)),
         # a faster leader holding its speed: no braking
         (10.0, 15.0, 30.0, 0.0, 0.0),
+        # a faster leader braking at 2: dv1 = max(-2 + 1, 0) = 0, no match to come: b_stop,
+        # room 30 - 1 - 5 + 144 / 4 = 60 m
+        (10.0, 12.0, 30.0, 2.0, 100.0 / (2 * 60.0)),
+        # a small closing speed, dv1 = 0.5 + 0.25 = 0.75 m/s, the match (t_m = 23.7 s, leader at 7.7 m/s)
+        # needs more than b_stop (0.527): room 10 - 1 - 0.25 - 0.0625 = 8.6875 m
+        (20.0, 19.5, 10.0, 0.5, 0.5 + 0.75 ** 2 / (2 * 8.6875)),
+        # b_l = 1: dv1 = 10.5, room 20 - 1 - 5 - 0.125 = 13.875 m, b_match = 4.97 at t_m = 3.1 s (leader
+        # still at 16.9 m/s) > b_stop = 900 / (2 * 204) = 2.2
+        (30.0, 20.0, 20.0, 1.0, 1.0 + 10.5 ** 2 / (2 * 13.875)),
+        # b_l = 0.8: b_match = 1.532 would come at t_m = 14.7 s, after the leader stopped (12.5 s): b_stop,
+        # room 80 - 1 - 10 + 62.5 = 131.5 m
+        (20.0, 10.0, 80.0, 0.8, 400.0 / (2 * 131.5)),
     ]
     v, vl, gap, b_l, b = (np.array(c) for c in zip(*cases))
     np.testing.assert_allclose(following_decel(v, vl, gap, b_l, p), -b, rtol=1e-12)
