@@ -163,11 +163,12 @@ def test_controller_choices_are_named_in_their_messages():
 
 
 def test_controller_variants():
-    """for_controller: edacc has every function; acc loses Speed_Limit and Flat; cc also the leader."""
-    want = {"edacc": (True, True, True), "acc": (True, False, False), "cc": (False, False, False)}
-    for name, (leader, limit, flat) in want.items():
+    """for_controller (its docstring): edacc has every function; acc loses Speed_Limit, Flat and the
+    cut-in handling (the paper's ACC, its CTH law at full gain on every cut-in); cc also the leader."""
+    want = {"edacc": (True, True, True, True), "acc": (True, False, False, False), "cc": (False, False, False, False)}
+    for name, (leader, limit, flat, cut_in) in want.items():
         p = ControllerParams.for_controller(name, time_headway=2.0)
-        assert (p.use_leader, p.use_speed_limit, p.use_flat) == (leader, limit, flat), name
+        assert (p.use_leader, p.use_speed_limit, p.use_flat, p.cut_in_handling) == (leader, limit, flat, cut_in), name
         assert p.time_headway == 2.0  # keywords pass through
     paper = ControllerParams.paper(time_headway=1.2)
     assert (paper.kp, paper.ki, paper.reference_filter, paper.time_headway) == (0.473, 6.782, False, 1.2)  # Eq. 13
@@ -253,6 +254,7 @@ def test_presets_by_name_and_single_gear():
     for k in (1, p.gearbox.n_gears):
         one = vp.single_gear(p, k)
         assert one.gearbox.ratios == (p.gearbox.ratios[k - 1],) and one.name == f"paper-car-gear{k}"
+        assert one.gearbox.source == f"gear {k} of paper-car"  # every parameter names its source
     for k in (0, p.gearbox.n_gears + 1):
         with pytest.raises(ValueError, match=f"gear must be 1..{p.gearbox.n_gears}"):
             vp.single_gear(p, k)
@@ -625,3 +627,466 @@ def _accelerate_and_check(pl, kind):
         np.testing.assert_allclose(act.v_next, t - tau * (1.0 - math.exp(-t / tau)), rtol=1e-9)
     else:
         assert np.all((act.v_next > 1.0) & (act.v_next <= 2.1)), act.v_next
+
+
+# ============================================================================ a scenario block's CACC
+def test_cacc_from_controller_takes_the_blocks_spacing_sensing_and_limits():
+    """CACCParams.from_controller (its docstring): h, d0, the safety brake's d_min terms, the
+    radar range, the comfort deceleration and the limits are the block's ControllerParams (the
+    EDACC host's); the cruise term's k_v is the EDACC's cruise gain k_p; Ploeg's gains and the
+    timeout are CACCParams' own defaults (0.2, 0.7, 0.3 s) unless given.  Every value here is
+    different from both classes' defaults, so a field taken from the wrong place shows."""
+    from cosim.control.cacc import CACCParams
+
+    p = ControllerParams(time_headway=1.1, standstill_gap=4.0, kp=0.9, comfort_decel=1.2, radar_range=120.0,
+                         min_gap_floor=2.5, reaction_time=0.4, max_decel=4.5, a_min=-4.0, a_max=2.0)
+    c = CACCParams.from_controller(p)
+    assert (c.time_headway, c.standstill_gap, c.speed_gain, c.comfort_decel, c.radar_range) == (1.1, 4.0, 0.9, 1.2,
+                                                                                                120.0)
+    assert (c.min_gap_floor, c.reaction_time, c.max_decel, c.a_min, c.a_max) == (2.5, 0.4, 4.5, -4.0, 2.0)
+    assert (c.kp, c.kd, c.timeout, c.degraded_time_headway, c.headway_rate) == (0.2, 0.7, 0.3, None, 0.2)
+    # the block's cacc table and v2v timeout override, and may override a shared field too
+    c = CACCParams.from_controller(p, kp=0.3, kd=0.6, timeout=0.5, degraded_time_headway=1.4, time_headway=0.6)
+    assert (c.kp, c.kd, c.timeout, c.degraded_time_headway, c.time_headway) == (0.3, 0.6, 0.5, 1.4, 0.6)
+    assert c.standstill_gap == 4.0 and c.speed_gain == 0.9
+
+
+# ============================================================================ the lag plant's numpy path
+def _lag_speed(t, v0, a0, u, tau):
+    """Eq. 12 with u held from t = 0, integrated exactly: v(t) = v0 + u t + (a0 - u) tau (1 - e^(-t/tau))."""
+    return v0 + u * t + (a0 - u) * tau * (1.0 - math.exp(-t / tau))
+
+
+def test_lag_plant_brakes_to_a_stop_and_stays_at_rest():
+    """LagPlant (the numpy model, Eq. 12): braking at u = -4 m/s^2 from 2 m/s, the speed follows the
+    exact lag solution until it reaches zero (at t ~ 0.93 s, from 4 - 4 t - 2 e^(-2 t) = 0), then the car
+    stands: v = 0 exactly (never negative, no creep), and at rest the acceleration is 0, not the
+    braking command (a car held by its brakes does not accelerate)."""
+    from cosim.vehicle.driveline import LagPlant
+
+    pl = LagPlant(vp.paper_car(), [2.0, 2.0], dt=0.01, tau=0.5)
+    pl.advance(np.array([-4.0, -4.0]), 0.0, 0.5)
+    np.testing.assert_allclose(pl.v, _lag_speed(0.5, 2.0, 0.0, -4.0, 0.5), rtol=1e-12)
+    assert np.all(pl.a < 0)
+    pl.advance(np.array([-4.0, -4.0]), 0.0, 1.5)  # past the stop at 0.93 s
+    np.testing.assert_array_equal(pl.v, [0.0, 0.0])
+    np.testing.assert_array_equal(pl.a, [0.0, 0.0])
+    pl.advance(np.array([-4.0, -1.0]), 0.0, 1.0)  # still braking: still at rest
+    np.testing.assert_array_equal(pl.v, [0.0, 0.0])
+    np.testing.assert_array_equal(pl.a, [0.0, 0.0])
+    # and it drives off again from rest: the lag solution from v = 0, a = 0
+    pl.advance(np.array([1.0, 1.0]), 0.0, 1.0)
+    np.testing.assert_allclose(pl.v, _lag_speed(1.0, 0.0, 0.0, 1.0, 0.5), rtol=1e-12)
+    # a substep that ends exactly at v = 0 (a = u = -4 m/s^2 held: v_next = 0.04 - 4 * 0.01 = 0.0 to the
+    # last bit) also leaves the car at rest with a = 0, not still braking
+    pl = LagPlant(vp.paper_car(), [0.04], dt=0.01, tau=0.5)
+    pl.a[:] = -4.0
+    pl.advance(np.array([-4.0]), 0.0, 0.01)
+    assert pl.v[0] == 0.0 and pl.a[0] == 0.0
+
+
+@pytest.mark.parametrize("compiled", [False, True], ids=["numpy", "kernel"])
+def test_lag_vehicle_follows_a_des_engaged_and_coasts_on_the_road_load(compiled):
+    """LagVehicle.actuate (both paths): an engaged host follows a_des through Eq. 12 exactly; a host
+    not engaged coasts with u = -F_road / m, F_road = c_ad v^2 + C_r m g cos(theta) + m g sin(theta)
+    (Eq. 2 and 4 and the grade, written out here from the parameters, C_r x rolling_factor with a
+    flat tyre).  The lag plant has no gearbox, engine or brake: the actuation reports gear 0, NaN
+    engine speed and throttle, and zero brake torque."""
+    from cosim.control.plants import LagVehicle
+
+    car = vp.paper_car()
+    pl = LagVehicle(car, [20.0, 20.0, 20.0], tau=0.5, compiled=compiled)
+    grade = np.array([0.0, 0.03, 0.0])
+    flat = np.array([False, False, True])
+    v, m, g = 20.0, car.mass, car.gravity
+    c_ad = 0.5 * car.air_density * car.frontal_area * car.drag_coefficient
+    cr = np.array([car.rolling_coefficient, car.rolling_coefficient, car.rolling_coefficient * car.flat.rolling_factor])
+    u_coast = -(c_ad * v * v + cr * m * g * np.cos(grade) + m * g * np.sin(grade)) / m
+    engaged = np.array([True, False, False])
+    act = pl.actuate(np.full(3, 1.5), engaged, grade, flat, 0.01)  # one substep: u held over it
+    expected = [_lag_speed(0.01, v, 0.0, 1.5, 0.5)] + [_lag_speed(0.01, v, 0.0, u, 0.5) for u in u_coast[1:]]
+    np.testing.assert_allclose(act.v_next, expected, rtol=1e-12)
+    np.testing.assert_allclose(pl.v, expected, rtol=1e-12)
+    np.testing.assert_allclose(pl.model.coast_input(grade), -(c_ad * pl.v ** 2 + cr * m * g * np.cos(grade)
+                                                            + m * g * np.sin(grade)) / m, rtol=1e-12)
+    np.testing.assert_array_equal(pl.model.flat, flat)
+    np.testing.assert_array_equal(act.gear, [0, 0, 0])
+    assert np.all(np.isnan(act.engine_speed)) and np.all(np.isnan(act.throttle))
+    np.testing.assert_array_equal(act.brake_torque, [0.0, 0.0, 0.0])
+
+
+@pytest.mark.parametrize("compiled", [False, True], ids=["numpy", "kernel"])
+def test_driveline_actuation_reports_the_start_of_the_step(compiled):
+    """DrivelineVehicle.actuate (both paths): the actuator columns are those at the start of the step
+    (docs: the log's convention, cosim.control.plants): the brake torque, the engine speed and the
+    1-based gear the plant had before it advanced, and the flat-tyre flag is taken into the plant."""
+    from cosim.control.plants import DrivelineVehicle
+
+    pl = DrivelineVehicle(vp.paper_car(), [15.0, 15.0], compiled=compiled)
+    flat = np.array([False, True])
+    for a_des in (-3.0, -3.0, 1.0):  # braking builds brake torque through its lag, then releases it
+        before = pl.model.brake.copy(), pl.model.engine_speed.copy(), pl.model.gear.copy()
+        act = pl.actuate(np.full(2, a_des), np.ones(2, bool), np.zeros(2), flat, 0.1)
+        np.testing.assert_array_equal(act.brake_torque, before[0])
+        np.testing.assert_array_equal(act.engine_speed, before[1])
+        np.testing.assert_array_equal(act.gear, before[2] + 1)
+        np.testing.assert_array_equal(pl.model.flat, flat)
+        assert np.all(act.gear >= 1)
+    assert np.all(act.brake_torque > 0)  # the last step started with the brakes still applied
+
+
+def test_without_engine_lag_is_the_same_car_named_for_it():
+    """without_engine_lag: the paper's driveline (instantaneous engine torque) of the same car, every
+    other parameter unchanged; its name says so (the name labels the preset in logs and test ids)."""
+    import dataclasses
+
+    for make in (vp.paper_car, vp.phem_eu4_gasoline):
+        p = make()
+        q = vp.without_engine_lag(p)
+        assert q.engine_lag is None and p.engine_lag is not None
+        assert q.name == p.name + "-no-engine-lag"
+        assert dataclasses.replace(q, name=p.name, engine_lag=p.engine_lag) == p
+
+
+def test_table_check_messages_are_exactly_one_line():
+    """_check_table's refusal of duplicate priorities is the one line the docs quote, nothing around it."""
+    from cosim.control import fsm
+    from cosim.control.modes import Mode
+
+    with pytest.raises(ValueError, match=r"^state machine: priorities must be unique$"):
+        fsm._check_table(fsm.TABLE + (fsm.Transition(fsm._m(Mode.CRUISE), Mode.TRAIL, "set", 0),))
+
+
+def test_cacc_safety_brake_close_in_keeps_its_room_floor():
+    """The CACC's safety brake within a few metres (gap - floor/2 between 0.5 m and 1.5 m, the host a
+    little faster than its leader): the kinematic term -(v^2 - v_l^2) / (2 max(gap - floor/2, 0.5)),
+    against the scalar reference law above, one step from rest of the filter."""
+    from cosim.control.cacc import CACC, CACCParams
+    from cosim.control.edacc import Measurements
+    from cosim.v2v import Received
+
+    p = CACCParams()
+    gap = np.array([1.2, 1.6, 2.0, 2.4, 0.9])
+    v = np.array([3.0, 3.0, 2.5, 3.5, 2.0])
+    vl = v - np.array([0.5, 0.3, 0.4, 0.8, 0.2])
+    n, dt = gap.size, 0.1
+    c = CACC(p, n)
+    m = Measurements.free_road(n, v, np.full(n, 30.0), gap=gap, v_leader=vl)
+    d = c.step(m, dt, Received(np.zeros(n), np.full(n, 0.05), np.ones(n, bool)), a_meas=np.zeros(n))
+    for i in range(n):
+        st = {"u": 0.0, "v_prev": math.nan, "h": p.time_headway, "degraded": False, "engaged_time": 0.0}
+        want = _cacc_reference(p, st, v[i], gap[i], vl[i], 30.0, math.inf, True, False, 0.0, 0.05, dt, 0.0)
+        assert int(d.mode[i]) == want[0]
+        assert d.a_des[i] == pytest.approx(want[1], rel=1e-12, abs=1e-12)
+    room = np.maximum(gap - 0.5 * p.min_gap_floor, 0.5)
+    np.testing.assert_allclose(d.a_des, np.maximum(-(v * v - vl * vl) / (2.0 * room), p.a_min), rtol=1e-12)
+
+
+def test_rhs_state_follows_the_engine_model():
+    """rhs/output (nlsys convention, docs/model.md): without an engine lag the state is [v, T_br] and dx
+    has those two rows; with the lag the state needs the engine torque as a third row, and a
+    two-row state is refused with the one line that says so."""
+    from cosim.vehicle.driveline import DrivelineParams, output, rhs
+
+    gear, flat = np.array([2]), np.array([False])
+    u = (np.array([0.3]), np.array([0.0]), np.array([0.0]))
+    no_lag = DrivelineParams(vp.without_engine_lag(vp.paper_car()), gear, flat)
+    dx = rhs(0.0, np.array([[15.0], [0.0]]), u, no_lag)
+    assert dx.shape == (2, 1)
+    dx3 = rhs(0.0, np.array([[15.0], [0.0], [0.0]]), u, no_lag)  # a third row is accepted, and stays 0
+    assert dx3.shape == (3, 1) and dx3[2, 0] == 0.0 and np.array_equal(dx3[:2], dx)
+    lagged = DrivelineParams(vp.paper_car(), gear, flat)
+    msg = r"^a vehicle with an engine lag has the state x = \[v, brake_torque, engine_torque\]$"
+    for f in (rhs, output):
+        with pytest.raises(ValueError, match=msg):
+            f(0.0, np.array([[15.0], [0.0]]), u, lagged)
+
+
+@pytest.mark.parametrize("make", [vp.paper_car, vp.phem_eu4_gasoline])
+def test_llc_holds_a_stopped_car_with_the_brake(make):
+    """DrivelineLLC at standstill: a car at rest does not roll back on its road load (rolling resistance
+    is static friction there), so the coast-down boundary is 0 m/s^2, and any a_des below it by more
+    than the hysteresis band (0.05 m/s^2) is the brake side, with the throttle at 0 (a car that
+    waits at a stop is held by its brakes, it does not creep against them)."""
+    from cosim.control.lower import DrivelineLLC
+    from cosim.vehicle.driveline import DrivelinePlant
+
+    car = make()
+    plant = DrivelinePlant(car, [0.0, 0.0, 0.0])
+    llc = DrivelineLLC(car, 3)
+    throttle, brake = llc.command(np.array([-0.1, -0.5, -2.0]), np.ones(3, bool), plant, np.zeros(3), 0.1)
+    assert np.all(brake[1:] > 0.0), brake  # (at -0.1 the nominal road load, C_r g ~ 0.1 m/s^2, may suffice)
+    np.testing.assert_array_equal(throttle, [0.0, 0.0, 0.0])
+
+
+def test_stopping_decel_is_d_min_solved_for_the_deceleration():
+    """edacc.stopping_decel (the Flat law's kinematic term), against its docstring's formula worked by
+    hand: b = (v^2 - v_l^2) / (2 (gap - floor/2 - T v)), T = reaction_time + actuator lag, the room
+    at least 0.5 m; 0 where the host is not faster; NaN without a leader.  Floor 2 m, T = 0.3 + 0.5 s."""
+    from cosim.control.edacc import stopping_decel
+
+    p = ControllerParams(actuator_lag=0.5)
+    assert (p.min_gap_floor, p.reaction_time, p.lag) == (2.0, 0.3, 0.5)
+    v = np.array([20.0, 20.0, 20.0, 10.0, 20.0, 5.0])
+    vl = np.array([10.0, 10.0, 10.0, 12.0, np.nan, 0.0])
+    gap = np.array([40.0, 18.0, 10.0, 30.0, np.inf, 12.0])
+    want = [-300.0 / (2 * 23.0),  # room 40 - 1 - 0.8 * 20 = 23 m
+            -300.0 / (2 * 1.0),  # room 18 - 1 - 16 = 1 m
+            -300.0 / (2 * 0.5),  # 10 - 1 - 16 < 0.5: the floor of the room
+            0.0,  # slower than the leader: no kinematic braking
+            np.nan,  # no leader
+            -25.0 / (2 * 7.0)]  # room 12 - 1 - 0.8 * 5 = 7 m, a stopped leader
+    got = stopping_decel(v, vl, gap, p)
+    np.testing.assert_allclose(got, want, rtol=1e-12)
+
+
+@pytest.mark.parametrize("make", [vp.paper_car, vp.phem_eu4_gasoline])
+def test_llc_lock_up_step_keeps_at_least_the_coupled_share_of_a_des(make):
+    """The LLC's lock-up step (tests/test_driveline.py bounds it from above: never more than a_des) from
+    below: the throttle held is the slipping side's inversion (engine at idle, the decoupled mass
+    m_slip = m_eff without I_e / (R r)^2), which gives a_des while the converter slips; once it locks
+    up the same engine torque drives the heavier coupled car (m_coupled), at a_des m_slip / m_coupled.
+    So the step's mean acceleration is at least a_des m_slip / m_coupled (0.82 for the paper car, 0.56
+    for the PHEMlight car in 1st gear), less 0.005 for the road load's change within the step."""
+    from cosim.control.lower import DrivelineLLC
+    from cosim.vehicle.driveline import DrivelinePlant, effective_mass
+
+    car = vp.without_engine_lag(make())
+    R, r = car.gearbox.R[0], car.wheel_radius
+    share = float(effective_mass(R, r, False, car) / effective_mass(R, r, True, car))
+    v_lock = float(vp.launch_speed(car))
+    v0 = np.linspace(0.0, v_lock + 0.6, 400)
+    n, lowest = v0.size, np.inf
+    for grade in (-0.05, 0.0, 0.05):
+        for a in np.linspace(0.5, 2.45, 14):
+            plant = DrivelinePlant(car, v0, dt=0.01)
+            plant.gear[:] = 0
+            g = np.full(n, grade)
+            th, br = DrivelineLLC(car, n).command(np.full(n, a), np.ones(n, bool), plant, g, 0.1)
+            plant.advance(th, br, g, 0.1)
+            locked = (v0 < v_lock) & (plant.v > v_lock)
+            if locked.any():
+                lowest = min(lowest, float(((plant.v - v0)[locked] / 0.1 / a).min()))
+    assert share - 0.005 <= lowest <= 1.0, (share, lowest)
+
+
+def test_leader_accel_is_the_filtered_difference_quotient():
+    """edacc.leader_accel against its docstring: (v_l(k) - v_l(k-1)) / dt through a first-order low-pass
+    of time constant T_a (weight w = 1 - e^(-dt/T_a) on the new value; T_a = 0: w = 1); 0 without both
+    readings or where |quotient| exceeds leader_accel_bound (a bound reached exactly still counts)."""
+    from cosim.control.edacc import leader_accel
+
+    p = ControllerParams(leader_accel_filter=0.2, leader_accel_bound=4.0)
+    dt = 0.5
+    w = 1.0 - math.exp(-dt / 0.2)
+    a_prev = np.array([0.5, 0.5, 0.5, 0.5, -1.0, 0.3])
+    vl_prev = np.array([10.0, np.nan, 10.0, 10.0, 10.0, 8.0])
+    vl = np.array([9.0, 9.0, np.nan, 13.0, 12.0, 6.0])
+    # quotients: -2, NaN, NaN, 6 (beyond 4: a new target), 4 (the bound exactly), -4 (the bound exactly)
+    want = [0.5 + w * (-2.0 - 0.5), 0.0, 0.0, 0.0, -1.0 + w * (4.0 + 1.0), 0.3 + w * (-4.0 - 0.3)]
+    np.testing.assert_allclose(leader_accel(a_prev, vl_prev, vl, dt, p), want, rtol=1e-12)
+    # T_a = 0: no filter, the quotient itself
+    p0 = ControllerParams(leader_accel_filter=0.0, leader_accel_bound=4.0)
+    np.testing.assert_allclose(leader_accel(a_prev, vl_prev, vl, dt, p0), [-2.0, 0.0, 0.0, 0.0, 4.0, -4.0],
+                               rtol=1e-12)
+
+
+def test_following_decel_is_the_brake_laws_kinematics_by_hand():
+    """edacc.following_decel (the Brake law's kinematic term, docs/controller.md, Brake) against its
+    docstring's two conditions worked by hand: floor 2 m (f2 = 1 m), T = reaction_time + lag = 0.3 + 0.2 s.
+    b_stop = v^2 / (2 (gap - f2 - T v + v_l^2 / (2 b_l))), b_match = b_l + dv1^2 / (2 (gap - f2 - (v - v_l) T
+    - b_l T^2 / 2)), dv1 = v - v_l + b_l T; b_match counts where the speeds match while the leader still
+    moves; rooms at least 0.5 m."""
+    from cosim.control.edacc import following_decel
+
+    p = ControllerParams(actuator_lag=0.2)
+    assert (p.min_gap_floor, p.reaction_time + p.lag) == (2.0, 0.5)
+    cases = [  # (v, vl, gap, b_l, b by hand)
+        # leader holding its speed: its stopping distance is infinite, b_stop = 0; the match:
+        # dv1 = 10, room 50 - 1 - 10 * 0.5 = 44 m
+        (20.0, 10.0, 50.0, 0.0, 100.0 / (2 * 44.0)),
+        # leader braking at 4: it stops (10 - 4 t_m < 0) before the speeds would match: b_stop,
+        # room 30 - 1 - 0.5 * 20 + 100 / 8 = 31.5 m
+        (20.0, 10.0, 30.0, 4.0, 400.0 / (2 * 31.5)),
+        # leader braking at 0.5, still moving at the match: dv1 = 10 + 0.25, room 40 - 1 - 5 - 0.0625,
+        # b_match = 0.5 + 10.25^2 / (2 * 33.9375) = 2.048 > b_stop = 900 / (2 * 424) = 1.061
+        (30.0, 20.0, 40.0, 0.5, 0.5 + 10.25 ** 2 / (2 * 33.9375)),
+        # a stopped leader (no stopping distance): b_stop, room 30 - 1 - 0.5 * 10 = 24 m
+        (10.0, 0.0, 30.0, 0.0, 100.0 / (2 * 24.0)),
+        # too close: the match's room is its floor of 0.5 m
+        (20.0, 10.0, 5.0, 0.0, 100.0 / (2 * 0.5)),
+        # a slow leader (1 m/s) braking at 0.5 stops first: its 1 m of stopping distance counts,
+        # room 20 - 1 - 5 + 1 = 15 m
+        (10.0, 1.0, 20.0, 0.5, 100.0 / (2 * 15.0)),
+        # a stopped leader 7 m ahead: room 7 - 1 - 5 = 1 m (between the floor 0.5 m and 1.5 m)
+        (10.0, 0.0, 7.0, 0.0, 100.0 / (2 * 1.0)),
+        # a faster leader holding its speed: no braking
+        (10.0, 15.0, 30.0, 0.0, 0.0),
+        # a faster leader braking at 2: dv1 = max(-2 + 1, 0) = 0, no match to come: b_stop,
+        # room 30 - 1 - 5 + 144 / 4 = 60 m
+        (10.0, 12.0, 30.0, 2.0, 100.0 / (2 * 60.0)),
+        # a small closing speed, dv1 = 0.5 + 0.25 = 0.75 m/s, the match (t_m = 23.7 s, leader at 7.7 m/s)
+        # needs more than b_stop (0.527): room 10 - 1 - 0.25 - 0.0625 = 8.6875 m
+        (20.0, 19.5, 10.0, 0.5, 0.5 + 0.75 ** 2 / (2 * 8.6875)),
+        # b_l = 1: dv1 = 10.5, room 20 - 1 - 5 - 0.125 = 13.875 m, b_match = 4.97 at t_m = 3.1 s (leader
+        # still at 16.9 m/s) > b_stop = 900 / (2 * 204) = 2.2
+        (30.0, 20.0, 20.0, 1.0, 1.0 + 10.5 ** 2 / (2 * 13.875)),
+        # b_l = 0.8: b_match = 1.532 would come at t_m = 14.7 s, after the leader stopped (12.5 s): b_stop,
+        # room 80 - 1 - 10 + 62.5 = 131.5 m
+        (20.0, 10.0, 80.0, 0.8, 400.0 / (2 * 131.5)),
+    ]
+    v, vl, gap, b_l, b = (np.array(c) for c in zip(*cases))
+    np.testing.assert_allclose(following_decel(v, vl, gap, b_l, p), -b, rtol=1e-12)
+
+
+@pytest.mark.parametrize("make", [vp.paper_car, vp.phem_eu4_gasoline])
+def test_llc_lock_up_step_downhill_at_a_small_a_des(make):
+    """Lock-up steps downhill (grade -5 % and -8 %) at a small a_des (0.05-0.4 m/s^2), where the slipping
+    side's demand m_slip a_des + F_road is negative (gravity pulls harder than a_des asks): the LLC still
+    gives finite commands, a throttle in [0, 1], a brake torque >= 0, and never both pedals."""
+    from cosim.control.lower import DrivelineLLC
+    from cosim.vehicle.driveline import DrivelinePlant
+
+    car = vp.without_engine_lag(make())
+    v_lock = float(vp.launch_speed(car))
+    v0 = np.linspace(0.0, v_lock + 0.6, 400)
+    n, locked = v0.size, 0
+    for grade in (-0.08, -0.05):
+        for a in (0.05, 0.1, 0.2, 0.3, 0.4):
+            plant = DrivelinePlant(car, v0, dt=0.01)
+            plant.gear[:] = 0
+            g = np.full(n, grade)
+            th, br = DrivelineLLC(car, n).command(np.full(n, a), np.ones(n, bool), plant, g, 0.1)
+            assert np.all(np.isfinite(th) & np.isfinite(br))
+            assert np.all((th >= 0.0) & (th <= 1.0) & (br >= 0.0)) and not np.any((th > 0.0) & (br > 0.0))
+            plant.advance(th, br, g, 0.1)
+            locked += int(((v0 < v_lock) & (plant.v > v_lock)).sum())
+    assert locked >= 10, locked  # steps that do lock up
+
+
+def test_distances_by_hand():
+    """EDACC.distances (paper Sec. 3.1, docs/controller.md Sec. 1) worked by hand, lag 0.5 s:
+    d_des = d0 + h v; d_min = floor + (t_r + lag) v + (v^2 - v_l^2)+ / (2 b_max) (the closing-speed
+    term only where the host is faster; a missing leader counts as one at the host's speed);
+    d_max = max(d_des + margin, d0 + h_max v, d_des + (v^2 - v_l^2)+ / (2 b_comfort))."""
+    from cosim.control.edacc import EDACC
+
+    p = ControllerParams(actuator_lag=0.5)
+    d0, h, floor, T, b, margin, h_max, bc = 5.0, 1.5, 2.0, 0.8, 4.9, 10.0, 3.0, 1.5
+    assert (p.standstill_gap, p.time_headway, p.min_gap_floor, p.reaction_time + p.lag, p.max_decel,
+            p.max_gap_margin, p.max_headway, p.comfort_decel) == (d0, h, floor, T, b, margin, h_max, bc)
+    v = np.array([20.0, 20.0, 20.0, 2.0, 0.0])
+    vl = np.array([10.0, 25.0, np.nan, 1.0, 0.0])
+    c2 = np.array([300.0, 0.0, 0.0, 3.0, 0.0])  # (v^2 - v_l^2)+
+    d_des, d_min, d_max = EDACC(p, 5).distances(v, vl)
+    np.testing.assert_allclose(d_des, d0 + h * v, rtol=1e-12)
+    np.testing.assert_allclose(d_min, floor + T * v + c2 / (2 * b), rtol=1e-12)
+    want_max = np.maximum.reduce([d0 + h * v + margin, d0 + h_max * v, d0 + h * v + c2 / (2 * bc)])
+    np.testing.assert_allclose(d_max, want_max, rtol=1e-12)
+    # which term is the largest, case by case: closing (20 vs 10: 35 + 100 = 135 > 65 > 45), the 3-s
+    # headway (65 > 45), the margin at low speed (8 + 10 = 18 > 11 and > 8 + 1)
+    np.testing.assert_allclose(d_max[[0, 1, 3, 4]], [135.0, 65.0, 18.0, 15.0], rtol=1e-12)
+
+
+def test_matching_decel_and_the_flat_emergency_by_hand():
+    """matching_decel: b = (v - v_l)+^2 / (2 (gap - floor/2 - T (v - v_l)+)), the room at least 0.5 m,
+    T = 0.3 + 0.2 s; flat_emergency: the matching deceleration where it is beyond flat_emergency_decel
+    (3 m/s^2), else the Flat law's own command (NaN, no leader, counts as no need)."""
+    from cosim.control.edacc import flat_emergency, matching_decel
+
+    p = ControllerParams(actuator_lag=0.2)
+    v = np.array([20.0, 20.0, 10.0, 20.0, 20.0])
+    vl = np.array([10.0, 10.0, 12.0, np.nan, 0.0])
+    gap = np.array([30.0, 10.0, 20.0, np.inf, 45.0])
+    # rooms: 30 - 1 - 5 = 24; 10 - 1 - 5 = 4; no closing; -; 45 - 1 - 10 = 34
+    want = [-100.0 / 48.0, -100.0 / 8.0, 0.0, np.nan, -400.0 / 68.0]
+    a_m = matching_decel(v, vl, gap, p)
+    np.testing.assert_allclose(a_m, want, rtol=1e-12)
+    a_flat = np.full(5, -1.5)
+    # beyond 3 m/s^2: hosts 1 (12.5) and 4 (5.9); host 0 needs 2.08 (< 3): the Flat law's own -1.5
+    np.testing.assert_allclose(flat_emergency(a_flat, a_m, p), [-1.5, -12.5, -1.5, -1.5, -400.0 / 68.0], rtol=1e-12)
+    # a room between the floor 0.5 m and 1.5 m: gap 7 m, 7 - 1 - 5 = 1 m
+    assert matching_decel(np.array([20.0]), np.array([10.0]), np.array([7.0]), p)[0] == pytest.approx(-50.0, rel=1e-12)
+    # exactly at the threshold the Flat law's own command still holds
+    assert flat_emergency(np.array([-1.5]), np.array([-3.0]), p)[0] == -1.5
+
+
+@pytest.mark.parametrize("make", [vp.paper_car, vp.phem_eu4_gasoline])
+def test_llc_brake_counts_the_engine_torque_decaying_over_the_step(make):
+    """Eq. 18 (corrected) with the engine lag (docs: lower.py): braking just after the throttle, the engine
+    torque T still above the motoring torque T_m decays towards it at the rate q = w (k1 + k2 w)
+    (EngineLag.rate), and the brake command counts its mean over the step, T_m + (T - T_m) (1 - e^-x) / x,
+    x = q dt.  Reference: that mean with the exact exponential (the LLC uses a Pade form, within 0.1 %
+    for x <= 1), the rest of Eq. 18 from the model's own force functions at the mid-step speed."""
+    from cosim.control.lower import DrivelineLLC
+    from cosim.vehicle.driveline import DrivelinePlant, effective_mass, kinematics, resistance, tractive_force
+
+    car = make()
+    v0 = np.array([10.0, 15.0, 20.0])
+    plant = DrivelinePlant(car, v0)
+    plant.gear[:] = [1, 2, 3]
+    plant.engine_torque[:] = 120.0  # N*m: the throttle was open until now
+    a_des, dt = -2.0, 0.1
+    llc = DrivelineLLC(car, 3)
+    th, br = llc.command(np.full(3, a_des), np.ones(3, bool), plant, np.zeros(3), dt)
+    v = v0 + 0.5 * dt * a_des
+    flat = np.zeros(3, bool)
+    R, r, _, w_e, coupled = kinematics(v, plant.gear, car, flat)
+    t_m = car.engine.motoring(w_e)
+    x = w_e * (car.engine_lag.k1 + car.engine_lag.k2 * w_e) * dt
+    assert np.all(x <= 1.0)
+    t_mean = t_m + (120.0 - t_m) * (1.0 - np.exp(-x)) / x
+    f_act = tractive_force(t_mean, R, r, coupled, car)
+    want = r * (f_act - resistance(v, 0.0, car, flat) - effective_mass(R, r, coupled, car) * a_des)
+    assert np.all(th == 0.0) and np.all(want > 0.0)
+    # 0.1 % of the engine's share of the brake torque: the Pade form's error
+    np.testing.assert_allclose(br, want, atol=1e-3 * float(np.max(np.abs(r * tractive_force(120.0 - t_m, R, r, coupled,
+                                                                                          car)))))
+
+
+def test_llc_pedal_hysteresis_and_interlock_at_rest():
+    """DrivelineLLC's pedal logic (lower.py's docstring) at standstill, where the coast boundary is 0: a
+    car asked to drive off (a_des = 0.5) gets throttle and no brake; once braking, a_des inside the
+    hysteresis band (0 +- 0.05 m/s^2) keeps the brake side, above it releases it; and the interlock
+    keeps the throttle at 0 while any brake torque is left (here 0.5 N*m), so never both pedals."""
+    from cosim.control.lower import DrivelineLLC
+    from cosim.vehicle.driveline import DrivelinePlant
+
+    car = vp.paper_car()
+    on, zero = np.ones(1, bool), np.zeros(1)
+    plant = DrivelinePlant(car, [0.0])
+    llc = DrivelineLLC(car, 1)
+    llc.command(np.array([0.0]), on, plant, zero, 0.1)  # on the boundary, inside the band: the side it was on
+    assert not llc.braking[0]
+    th, br = llc.command(np.array([0.5]), on, plant, zero, 0.1)
+    assert th[0] > 0.0 and br[0] == 0.0 and not llc.braking[0]
+    llc.command(np.array([-1.0]), on, plant, zero, 0.1)
+    assert llc.braking[0]
+    llc.command(np.array([0.0]), on, plant, zero, 0.1)  # inside the band: still the brake side
+    assert llc.braking[0]
+    th, br = llc.command(np.array([0.1]), on, plant, zero, 0.1)  # above the band: released
+    assert not llc.braking[0] and br[0] == 0.0
+    plant.brake[:] = 0.5  # N*m still applied (the brake lag)
+    th, br = llc.command(np.array([1.0]), on, plant, zero, 0.1)
+    assert th[0] == 0.0 and br[0] == 0.0
+    plant.brake[:] = 0.0
+    th, _ = llc.command(np.array([1.0]), on, plant, zero, 0.1)
+    assert th[0] > 0.0
+
+
+def test_lookahead_is_the_braking_profile_to_a_lower_limit():
+    """EDACC.lookahead (its docstring): before a lower limit v_n at distance d, the profile
+    sqrt(v_n^2 + 2 b d), b = limit_decel (1 m/s^2), i.e. braking at b from it reaches v_n at the sign
+    (d < 0, past the sign: d = 0); inf for a higher or no limit ahead, and for controllers without
+    Speed_Limit or with the look-ahead off."""
+    from cosim.control.edacc import EDACC, Measurements
+
+    v_lim = np.array([25.0, 25.0, 25.0, 25.0, np.inf])
+    nxt = np.array([15.0, 15.0, 30.0, np.inf, 20.0])
+    dist = np.array([100.0, -5.0, 50.0, np.inf, 72.0])
+    m = Measurements.free_road(5, np.full(5, 20.0), np.full(5, 30.0), v_limit=v_lim, next_limit=nxt,
+                               next_limit_dist=dist)
+    want = [math.sqrt(225.0 + 200.0), 15.0, math.inf, math.inf, math.sqrt(400.0 + 144.0)]
+    np.testing.assert_allclose(EDACC(ControllerParams(), 5).lookahead(m), want, rtol=1e-12)
+    for p in (ControllerParams(limit_lookahead=False), ControllerParams.for_controller("acc")):
+        np.testing.assert_array_equal(EDACC(p, 5).lookahead(m), np.full(5, np.inf))
