@@ -988,25 +988,30 @@ def test_distances_by_hand():
     np.testing.assert_allclose(d_max[[0, 1, 3, 4]], [135.0, 65.0, 18.0, 15.0], rtol=1e-12)
 
 
-def test_matching_decel_and_the_flat_emergency_by_hand():
-    """matching_decel: b = (v - v_l)+^2 / (2 (gap - floor/2 - T (v - v_l)+)), the room at least 0.5 m,
-    T = 0.3 + 0.2 s; flat_emergency: the matching deceleration where it is beyond flat_emergency_decel
-    (3 m/s^2), else the Flat law's own command (NaN, no leader, counts as no need)."""
-    from cosim.control.edacc import flat_emergency, matching_decel
+def test_flat_emergency_behind_a_leader_holding_its_speed_by_hand():
+    """Behind a leader that holds its speed (measured deceleration b_l = 0) the Brake law's term
+    following_decel is the speed-matching deceleration b = (v - v_l)+^2 / (2 (gap - floor/2 - T (v - v_l)+)),
+    the room at least 0.5 m, T = 0.3 + 0.2 s (a stopped leader: the stopping distance v^2 / (2 (gap -
+    floor/2 - T v))); flat_emergency: that deceleration where it is beyond flat_emergency_decel
+    (3 m/s^2), else the Flat law's own command (no leader, or no closing: no need)."""
+    from cosim.control.edacc import flat_emergency, following_decel
 
     p = ControllerParams(actuator_lag=0.2)
     v = np.array([20.0, 20.0, 10.0, 20.0, 20.0])
     vl = np.array([10.0, 10.0, 12.0, np.nan, 0.0])
     gap = np.array([30.0, 10.0, 20.0, np.inf, 45.0])
-    # rooms: 30 - 1 - 5 = 24; 10 - 1 - 5 = 4; no closing; -; 45 - 1 - 10 = 34
-    want = [-100.0 / 48.0, -100.0 / 8.0, 0.0, np.nan, -400.0 / 68.0]
-    a_m = matching_decel(v, vl, gap, p)
+    # rooms: 30 - 1 - 5 = 24; 10 - 1 - 5 = 4; no closing; no leader; 45 - 1 - 10 = 34
+    want = [-100.0 / 48.0, -100.0 / 8.0, 0.0, 0.0, -400.0 / 68.0]
+    with np.errstate(invalid="ignore"):
+        a_m = following_decel(v, vl, gap, 0.0, p)
     np.testing.assert_allclose(a_m, want, rtol=1e-12)
     a_flat = np.full(5, -1.5)
     # beyond 3 m/s^2: hosts 1 (12.5) and 4 (5.9); host 0 needs 2.08 (< 3): the Flat law's own -1.5
     np.testing.assert_allclose(flat_emergency(a_flat, a_m, p), [-1.5, -12.5, -1.5, -1.5, -400.0 / 68.0], rtol=1e-12)
+    # NaN (no reading) counts as no need
+    assert flat_emergency(np.array([-1.5]), np.array([np.nan]), p)[0] == -1.5
     # a room between the floor 0.5 m and 1.5 m: gap 7 m, 7 - 1 - 5 = 1 m
-    assert matching_decel(np.array([20.0]), np.array([10.0]), np.array([7.0]), p)[0] == pytest.approx(-50.0, rel=1e-12)
+    assert following_decel(np.array([20.0]), np.array([10.0]), np.array([7.0]), 0.0, p)[0] == pytest.approx(-50.0, rel=1e-12)
     # exactly at the threshold the Flat law's own command still holds
     assert flat_emergency(np.array([-1.5]), np.array([-3.0]), p)[0] == -1.5
 
