@@ -92,6 +92,9 @@ def test_bremen_merge_cut_ins_match_sumo_s_lane_change_record(tmp_path):
     assert (first.lane == sc.hosts.lane).all() and np.all(np.diff(take["start_m"]) < 0)  # front first
     assert take["start_m"][0] <= sc.hosts.depart_pos
     assert not events[events.type == "collision"].size
+    # every host drives bremen_main to its end and leaves (the run ends with the last arrival)
+    assert sorted(events[events.type == "arrived"].vehicle) == sorted(take["hosts"])
+    assert res.summary["comparison"]["edacc"]["completed"] == sc.hosts.count
     route = osm.find_route("bremen_main")
     # each host's front along the route: its position at t = 0 plus the distance driven since
     depart = np.array(take["start_m"]) - first.x.to_numpy()
