@@ -166,15 +166,12 @@ def stop_and_go_cycles(v, stop: float = 0.1, moving: float = 1.0) -> int:
 @pytest.mark.sumo
 @pytest.mark.slow
 def test_a10_jam_every_edacc_host_stops_and_moves_off_three_times(tmp_path):
-    """The shipped a10_jam's first 300 s after the hosts enter (its queue, its traffic; the whole
-    run to the route's end takes about 640 s, docs/traffic.md): every EDACC host comes to a standstill
-    (< 0.1 m/s) and moves off (> 1 m/s) at least 3 times (measured 4), without SET action, without
-    collision, and never drops to Standby or OFF after its engagement."""
-    text = (ROOT / "scenarios" / "a10_jam.toml").read_text()
-    text, n = re.subn(r"(?m)^duration = .*$", "duration = 300.0", text)
-    assert n == 1
-    f = tmp_path / "jam300.toml"
-    f.write_text(text)
+    """The shipped a10_jam, edacc, to the route's end (about 580 s of SUMO time, 10 s of wall time):
+    every EDACC host comes to a standstill (< 0.1 m/s) and moves off (> 1 m/s) at least 3 times
+    (measured 6 / 6 / 5), without SET action, without collision, never drops to Standby or OFF after
+    its engagement, and completes its route.  (A 300 s cut of the run, the first version of this
+    test, gave 2 cycles per host after the LLC's brake-release change: too close to its edge.)"""
+    f = ROOT / "scenarios" / "a10_jam.toml"
     out = run_scenario(load(f), tmp_path / "out", plot=False, quiet=True, variants=["edacc"], jobs=1)
     assert out.complete and not out.failed
     from cosim.results.writer import read_log
@@ -192,3 +189,4 @@ def test_a10_jam_every_edacc_host_stops_and_moves_off_three_times(tmp_path):
         assert g.gap.min() > 2.5  # never closer than SUMO's collision test (the host vType's minGap)
     assert out.summary["comparison"]["edacc"]["collisions"] == 0
     assert out.summary["variants"]["edacc"]["collisions"]["count"] == 0
+    assert out.summary["comparison"]["edacc"]["completed"] == 3  # every host reached the route's end
