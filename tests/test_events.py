@@ -196,10 +196,12 @@ def host_tracks(log, depart_dist):
 
 
 @pytest.mark.sumo
-def test_a10_cut_in_events_match_sumo_s_lane_change_record(tmp_path):
+@pytest.mark.parametrize("name, at_least", [("a10_traffic", 3), ("a10_jam", 2)])
+def test_a10_cut_in_events_match_sumo_s_lane_change_record(tmp_path, name, at_least):
     """Every lane change into a host's lane that ends ahead of it within d_max (SUMO's
     --lanechange-output, cosim.sumo.lanechanges.cut_in_gap) is a cut_in event within 0.5 s, and
-    every cut_in event is such a lane change: precision and recall 100 % on the shipped A10 scenario."""
+    every cut_in event is such a lane change: precision and recall 100 % on the shipped A10
+    scenarios (a10_traffic's free flow and a10_jam's queue, each to the route's end)."""
 
     from cosim.results.writer import read_log
     from cosim.runner import run_scenario
@@ -209,7 +211,7 @@ def test_a10_cut_in_events_match_sumo_s_lane_change_record(tmp_path):
     from cosim.sumo.bridge import CoSimulation
 
     root = Path(__file__).resolve().parents[1]
-    text = (root / "scenarios" / "a10_traffic.toml").read_text()
+    text = (root / "scenarios" / f"{name}.toml").read_text()
     out_xml = tmp_path / "lc.xml"
     text = text.replace('extra_args = [', f'extra_args = ["--lanechange-output", "{out_xml}", ', 1)
     assert str(out_xml) in text
@@ -233,7 +235,7 @@ def test_a10_cut_in_events_match_sumo_s_lane_change_record(tmp_path):
                                t0=sc.hosts.depart + sc.step, step=sc.step)
     cut = events[events.type == "cut_in"]
     precision, recall, unmatched, missed = lc.match_cut_ins(list(zip(cut.vehicle, cut.t, cut.other)), ref)
-    print(f"A10 edacc: {len(ref)} lane changes cut in, {len(cut)} cut_in events; precision {precision:.0%}, "
+    print(f"{name} edacc: {len(ref)} lane changes cut in, {len(cut)} cut_in events; precision {precision:.0%}, "
           f"recall {recall:.0%}")
-    assert len(ref) >= 3
+    assert len(ref) >= at_least
     assert (precision, recall) == (1.0, 1.0), (unmatched, missed)
