@@ -42,24 +42,9 @@ from cosim.vehicle.params import paper_car
 
 pytestmark = pytest.mark.skipif(not NUMBA_AVAILABLE, reason="numba not importable (or COSIM_NO_NUMBA set)")
 
-TOL = 1e-12
+from test_kernels import assert_same  # (floats within 1e-12 relative, NaN where NaN)
+
 PROPS = settings(max_examples=40, deadline=None, derandomize=True, database=None)
-
-
-def assert_same(name, a, b, tol=TOL):
-    a, b = np.asarray(a), np.asarray(b)
-    assert a.shape == b.shape, (name, a.shape, b.shape)
-    if a.dtype.kind == "f" or b.dtype.kind == "f":
-        a, b = a.astype(float), b.astype(float)
-        assert np.array_equal(np.isnan(a), np.isnan(b)), f"{name}: NaN where the other is not"
-        ok = ~np.isnan(b)
-        inf = np.isinf(b) & ok
-        assert np.array_equal(a[inf], b[inf]), f"{name}: infinities differ"
-        fin = ok & ~inf
-        err = np.abs(a[fin] - b[fin]) / np.maximum(1.0, np.abs(b[fin]))
-        assert err.size == 0 or err.max() <= tol, f"{name}: {err.max():.3g} > {tol}"
-    else:
-        assert np.array_equal(a, b), f"{name}: differs"
 
 
 def mixed_run() -> StringRun:

@@ -118,7 +118,7 @@ class DropArrived:
 
     def append(self, columns: Mapping[str, np.ndarray]) -> None:
         t_arr = self.arrivals.t
-        if np.isfinite(t_arr).any():
+        if self.arrivals.count:
             veh = columns["vehicle"]
             if isinstance(veh, Labels):  # the arrival time of each word, then one gather
                 by_word = np.array([t_arr[self.pos[w]] if w in self.pos else math.inf for w in veh.words])

@@ -144,21 +144,26 @@ class CoSimulation:
         self.work_dir = Path(work_dir)
         self.net = net if net is not None else network(sc.network, sc.zones, **ring_traffic.network_size(sc))
         self.route = self.net.main_route
-        self.blocks = tuple(blocks) if blocks is not None else variant.blocks
-        self.n = sum(b.count for b in self.blocks)
-        self.block_of = np.repeat(np.arange(len(self.blocks)), [b.count for b in self.blocks])  # per host
-        self.vehicles = [preset(b.vehicle) if isinstance(b.vehicle, str) else b.vehicle for b in self.blocks]
-        self.host_ids = [f"host{i}" for i in range(self.n)]
         self.dt = sc.step
+        self._set_blocks(tuple(blocks) if blocks is not None else variant.blocks)
+        self.vehicles = [preset(b.vehicle) if isinstance(b.vehicle, str) else b.vehicle for b in self.blocks]
         self.n_steps = int(round(sc.duration / sc.step))
         self.lead_v = sc.lead.profile.sample(self.dt, self.n_steps) if sc.lead else None
-        self.flags = HostFlags(self.n, sc.events)
         self.groups: list[Group] = []
         self.t0 = 0.0  # SUMO time of scenario time 0
         # the step at which the hosts engage (0: from the start; None: never); before it, on the ring,
         # they drive as human cars (cosim.sumo.ring_traffic)
         self.k_engage = ring_traffic.engage_step(sc, variant)
-        # the hosts' sensor models (cosim.sensors) and the driver who takes over after a fault
+
+    def _set_blocks(self, blocks: Sequence[Block]) -> None:
+        """The string's blocks, and everything sized by its host count: IDs, scheduled flags, the
+        hosts' sensor models (cosim.sensors) and the driver who takes over after a fault."""
+        sc = self.sc
+        self.blocks = tuple(blocks)
+        self.n = sum(b.count for b in self.blocks)
+        self.block_of = np.repeat(np.arange(len(self.blocks)), [b.count for b in self.blocks])  # per host
+        self.host_ids = [f"host{i}" for i in range(self.n)]
+        self.flags = HostFlags(self.n, sc.events)
         self.suite = SensorSuite.from_seed(self.n, self.dt, sc.seed, sc.sensors.radar, sc.sensors.faults)
         self.takeover = Takeover(self.n, sc.driver)
         self._no_fault = np.zeros(self.n, bool)  # the Fault flags of a decision that has none
@@ -378,14 +383,7 @@ class CoSimulation:
         """The string holds `n` hosts of the (one) block (traffic.penetration)."""
         import dataclasses
 
-        self.blocks = (dataclasses.replace(self.blocks[0], count=n),) if n else ()
-        self.n = n
-        self.block_of = np.zeros(n, dtype=int)
-        self.host_ids = [f"host{i}" for i in range(n)]
-        self.flags = HostFlags(n, self.sc.events)
-        self.suite = SensorSuite.from_seed(n, self.dt, self.sc.seed, self.sc.sensors.radar, self.sc.sensors.faults)
-        self.takeover = Takeover(n, self.sc.driver)
-        self._no_fault = np.zeros(n, bool)
+        self._set_blocks((dataclasses.replace(self.blocks[0], count=n),) if n else ())
 
     def sensors(self, session: SumoSession, live: np.ndarray | None = None) -> Sensors:
         """The reader of this string's sensors (after `insert`); of the hosts `live` (string positions)
