@@ -22,6 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .arrow_numpy import flags, numeric, strings
+
 from ..control.modes import LABELS, Mode
 
 # s: a plausibility Fault may latch a little after an injected fault ends (the radar's latency,
@@ -107,7 +109,8 @@ def read_host_rows(part: Path) -> dict[str, np.ndarray]:
     f = pq.ParquetFile(part)
     cols = [c for c in ("vehicle", "role", "t", "state", "fault") if c in f.schema_arrow.names]
     tab = f.read(columns=cols)
-    out = {c: tab.column(c).to_numpy(zero_copy_only=False) for c in cols}
+    read = {"t": numeric, "fault": flags}
+    out = {c: read.get(c, strings)(tab, c) for c in cols}
     if "role" in out:
         keep = out.pop("role") == "host"
         out = {c: v[keep] for c, v in out.items()}

@@ -35,6 +35,8 @@ import math
 from collections.abc import Mapping
 from pathlib import Path
 
+from .arrow_numpy import labels, numeric
+
 COLUMNS = ("variant", "t", "vehicle", "role", "string_pos", "leader", "v", "a", "gap", "d_des")
 # a string needs at least two hosts: with one host behind a lead (Fig. 5) the verdict and the string
 # plots are left out (summary: string_stable null, why_null says so)
@@ -42,30 +44,8 @@ MIN_STRING_HOSTS = 2
 MIN_SETTLE = 10.0  # s: the sinusoid's estimate starts at least this long after its start
 
 
-def _column(table, name: str):
-    """A numeric column of an arrow table as numpy (float64, or int64 for integers), from its
-    buffer: Array.to_numpy and DataType.to_pandas_dtype import pandas, which a worker otherwise
-    never needs."""
-    import numpy as np
-    import pyarrow as pa
-
-    arr = table.column(name).combine_chunks()
-    if arr.null_count:  # the log has none (cosim.results.writer); a foreign file may
-        arr = arr.fill_null(math.nan if pa.types.is_floating(arr.type) else -1)
-    want = pa.int64() if pa.types.is_integer(arr.type) else pa.float64()
-    if arr.type != want:
-        arr = arr.cast(want)
-    return np.frombuffer(arr.buffers()[1], dtype=np.int64 if want == pa.int64() else np.float64, count=len(arr),
-                         offset=arr.offset * 8)
-
-
-def _labels(table, name: str):
-    """(codes, words) of a string column: int codes into the list of its distinct values."""
-    import numpy as np
-
-    enc = table.column(name).combine_chunks().dictionary_encode()
-    codes = np.frombuffer(enc.indices.buffers()[1], dtype=np.int32, count=len(enc), offset=enc.indices.offset * 4)
-    return codes, [str(w) for w in enc.dictionary.to_pylist()]
+_column = numeric  # the names this module has always used
+_labels = labels
 
 
 def _read(path: Path):
