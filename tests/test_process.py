@@ -232,6 +232,38 @@ def test_interrupted_overwrite_keeps_the_old_results(tmp_path):
     check_stopped(tmp_path, inc, "SIGTERM")
 
 
+def test_a_variant_s_worker_never_imports_pandas(tmp_path):
+    # issue 6: a worker streams its summary, events, host warnings and string metrics without pandas
+    # (pyarrow's to_numpy imports it: 0.2 s of every worker's start-up; cosim.results.arrow_numpy)
+    f = tmp_path / "long.toml"
+    f.write_text(LONG.format(duration=3.0))
+    code = f"""
+import sys
+from cosim.scenario.model import load
+from cosim.runner import run_variant_to_parquet
+sc = load({str(f)!r})
+outs = [run_variant_to_parquet(sc, v, {str(tmp_path)!r} + "/" + v) for v in ("edacc", "sumo-acc")]
+print([o["complete"] for o in outs], [o["summary"]["warnings"]["count"] for o in outs], "pandas" in sys.modules)
+"""
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, env=_env(),
+                       timeout=300)
+    assert r.stdout.strip().splitlines()[-1] == "[True, True] [0, 0] False", r.stdout + r.stderr
+
+
+def test_the_cosim_command_exits_with_main_s_code_and_flushes(tmp_path):
+    # cosim.cli.entry skips the interpreter's teardown (os._exit): the exit code and every line
+    # written must survive it, and a reader that leaves early (| head) gets no traceback
+    ok = subprocess.run([sys.executable, "-m", "cosim", "scenarios"], capture_output=True, text=True, env=_env(),
+                        timeout=120)
+    assert ok.returncode == 0 and "paper_fig5" in ok.stdout and ok.stdout.endswith("\n"), ok.stderr
+    bad = subprocess.run([sys.executable, "-m", "cosim", "validate", str(tmp_path / "none.toml")],
+                         capture_output=True, text=True, env=_env(), timeout=120)
+    assert bad.returncode == 2 and bad.stderr.startswith("error: ") and len(bad.stderr.splitlines()) == 1, bad.stderr
+    head = subprocess.run(f"{sys.executable} -m cosim scenarios | head -1", shell=True, capture_output=True,
+                          text=True, env=_env(), timeout=120)
+    assert head.stdout.count("\n") == 1 and "Traceback" not in head.stderr, head.stderr
+
+
 def test_the_parent_stays_light_and_leaves_no_helper_process(tmp_path):
     # issue 6: without plots the parent imports neither pandas nor matplotlib, never libsumo;
     # issue 9: no manager, resource tracker or worker outlives the run
