@@ -427,6 +427,7 @@ class CoSimulation:
         commanded = np.full(n, np.nan)  # m/s, the speed each driven host was told last step (NaN: SUMO drives it)
         every = sc.log_every
         report = max(self.n_steps // 100, 1)
+        senses = any(not group_kind(b.controller).sumo_model for b in self.blocks)  # cosim drives some host
         radar_v2v = sc.penetration is not None  # a CACC host's V2V partner: its radar leader, if a host
         pause = StepGC().__enter__()  # the collector looks at young objects only, every few steps (cosim.stepgc)
         try:
@@ -474,7 +475,10 @@ class CoSimulation:
                         if override[sl].any():
                             g.plant.set_speed(hv[sl])
                 # --- control and actuation, one call per group (SUMO-driven groups: nothing to do)
-                sensed = sense(self.suite, snap)  # what the sensors report (the log keeps the truth)
+                # what the sensors report (the log keeps the truth); nothing to read for a string that
+                # SUMO drives alone (no controller of cosim's reads it, and the suite's state and noise
+                # draws feed nothing else)
+                sensed = sense(self.suite, snap) if senses else snap
                 human = self.takeover.human
                 if self.takeover.busy and human.any():  # the driver drives these: their plants take SUMO's speed
                     for _, g, sl, _ in driven:
