@@ -307,5 +307,28 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_INTERRUPTED
 
 
+def entry() -> None:
+    """The `cosim` command (and `python -m cosim`): :func:`main`, then the process ends without the
+    interpreter's teardown.  Freeing every module of numpy, pyarrow, numba and llvmlite one by one
+    took 0.13-0.18 s of each run's wall time (benchmarks/README.md, fourth session), after every
+    result was written and closed.  The atexit handlers still run, and stdout and stderr are
+    flushed; only the module teardown and the final garbage collection are skipped."""
+    import atexit
+    import os
+
+    try:
+        rc = main()
+    except BrokenPipeError:  # stdout's reader left (cosim scenarios | head): say nothing more there
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # the Python docs' recipe (signal, SIGPIPE)
+        rc = 1
+    atexit._run_exitfuncs()  # what a normal exit would run first (none of cosim's own: only libraries')
+    for f in (sys.stdout, sys.stderr):
+        try:
+            f.flush()
+        except (OSError, ValueError):  # a closed pipe (cosim ... | head): nothing more can be said there
+            pass
+    os._exit(0 if rc is None else rc)  # main returns an exit code (cosim.cli: EXIT_*)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()
