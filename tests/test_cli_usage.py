@@ -3,12 +3,17 @@ name, the help texts.  Real subprocesses of `python -m cosim` where the behaviou
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from cosim.cli import gui_problem
+
+ENV = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
 
 
 def cosim(*args, env=None, cwd=None, timeout=300):
@@ -116,3 +121,29 @@ def test_report_names_the_ring_all_human_variant_as_human():
          "variants": {"all_human": {**v, "ring": {"human_hosts": True}}, "edacc": {**v, "ring": {"human_hosts": False}}}}
     lines = _report(s, Path("r")).splitlines()
     assert "all_human (human driver):" in lines[1] and "edacc (edacc):" in lines[2]
+
+
+def test_the_cosim_command_exits_with_main_s_code_and_flushes(tmp_path):
+    # cosim.cli.entry skips the interpreter's teardown (os._exit): the exit code and every line
+    # written must survive it, and a reader that leaves early (| head) gets no traceback
+    ok = subprocess.run([sys.executable, "-m", "cosim", "scenarios"], capture_output=True, text=True, env=ENV,
+                        timeout=120)
+    assert ok.returncode == 0 and "paper_fig5" in ok.stdout and ok.stdout.endswith("\n"), ok.stderr
+    bad = subprocess.run([sys.executable, "-m", "cosim", "validate", str(tmp_path / "none.toml")],
+                         capture_output=True, text=True, env=ENV, timeout=120)
+    assert bad.returncode == 2 and bad.stderr.startswith("error: ") and len(bad.stderr.splitlines()) == 1, bad.stderr
+    head = subprocess.run(f"{sys.executable} -m cosim scenarios | head -1", shell=True, capture_output=True,
+                          text=True, env=ENV, timeout=120)
+    assert head.stdout.count("\n") == 1 and "Traceback" not in head.stderr, head.stderr
+
+
+@pytest.mark.skipif(importlib.util.find_spec("coverage") is None, reason="coverage is not installed here")
+def test_the_cosim_command_does_not_import_coverage(tmp_path):
+    # cosim.cli._NoCoverage: numba's import would load it (0.04 s of every run) where it is installed
+    code = ("import atexit, sys\n"
+            "from cosim import cli\n"
+            "atexit.register(lambda: print('coverage' in sys.modules, 'numba' in sys.modules, flush=True))\n"
+            "sys.argv = ['cosim', 'validate', 'paper_fig5']\n"
+            "cli.entry()\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=ENV, timeout=300)
+    assert r.returncode == 0 and r.stdout.splitlines()[-1].split() == ["False", "True"], r.stdout + r.stderr

@@ -250,20 +250,6 @@ print([o["complete"] for o in outs], [o["summary"]["warnings"]["count"] for o in
     assert r.stdout.strip().splitlines()[-1] == "[True, True] [0, 0] False", r.stdout + r.stderr
 
 
-def test_the_cosim_command_exits_with_main_s_code_and_flushes(tmp_path):
-    # cosim.cli.entry skips the interpreter's teardown (os._exit): the exit code and every line
-    # written must survive it, and a reader that leaves early (| head) gets no traceback
-    ok = subprocess.run([sys.executable, "-m", "cosim", "scenarios"], capture_output=True, text=True, env=_env(),
-                        timeout=120)
-    assert ok.returncode == 0 and "paper_fig5" in ok.stdout and ok.stdout.endswith("\n"), ok.stderr
-    bad = subprocess.run([sys.executable, "-m", "cosim", "validate", str(tmp_path / "none.toml")],
-                         capture_output=True, text=True, env=_env(), timeout=120)
-    assert bad.returncode == 2 and bad.stderr.startswith("error: ") and len(bad.stderr.splitlines()) == 1, bad.stderr
-    head = subprocess.run(f"{sys.executable} -m cosim scenarios | head -1", shell=True, capture_output=True,
-                          text=True, env=_env(), timeout=120)
-    assert head.stdout.count("\n") == 1 and "Traceback" not in head.stderr, head.stderr
-
-
 def test_the_parent_stays_light_and_leaves_no_helper_process(tmp_path):
     # issue 6: without plots the parent imports neither pandas nor matplotlib, never libsumo;
     # issue 9: no manager, resource tracker or worker outlives the run
