@@ -1095,3 +1095,95 @@ def test_lookahead_is_the_braking_profile_to_a_lower_limit():
     np.testing.assert_allclose(EDACC(ControllerParams(), 5).lookahead(m), want, rtol=1e-12)
     for p in (ControllerParams(limit_lookahead=False), ControllerParams.for_controller("acc")):
         np.testing.assert_array_equal(EDACC(p, 5).lookahead(m), np.full(5, np.inf))
+
+
+# ---------------------------------------------------------------- the EDACC's numpy reference on its boundaries
+
+
+def _boundary_grid(params: ControllerParams, dt: float):
+    """Measurements and controller state for a grid of hosts placed on every boundary of the EDACC's
+    step: gaps at, just below and just above d_min, d_min + gap_hysteresis, d_des, d_max,
+    d_max + gap_hysteresis and the radar range; leader speeds at v_ref -/+ speed_hysteresis; every
+    mode, a dwell time below and above the minimum; limits below, at and above the set speed; the
+    cut-in detector's jump and the reference's recovery exactly at their thresholds.  (Random
+    states, tests/test_kernels.py, almost never land on a boundary.)"""
+    import itertools
+
+    from cosim.control.edacc import EDACC, Measurements
+    from cosim.control.modes import Mode
+
+    hv, hd = params.speed_hysteresis, params.gap_hysteresis
+    flags = ((True, False, False), (False, False, False), (True, True, False), (True, False, True))  # set, fault, flat
+    rows = np.array(list(itertools.product(
+        (0.0, 0.005, 8.0, 22.0), (np.inf, 15.0, 25.0, 40.0), (-hv - 1.0, -hv, 0.0, hv, hv + 1.0, -30.0, np.nan),
+        [int(x) for x in Mode], (0.05, 2.0), range(len(flags)))))
+    v, v_limit, rel_vl, mode, tim, fl = rows.T
+    f = np.array(flags)[fl.astype(int)]
+    n = v.size
+    rng = np.random.default_rng(7)  # a fixed draw of the remaining factors, independent of the product's order
+
+    def pick(*options):
+        return np.stack([np.broadcast_to(np.asarray(o, float), (n,)) for o in options])[rng.integers(len(options), size=n),
+                                                                                        np.arange(n)]
+
+    v_set = np.full(n, 25.0)
+    next_limit = pick(10.0, np.inf, np.inf)
+    v_ref = np.minimum(v_set, v_limit) if params.use_speed_limit else v_set
+    # NaN: the leader exactly at the cut-in detector's closing tolerance below the host (v - cutin_closing_tol)
+    vl = np.maximum(np.where(np.isnan(rel_vl), v - params.cutin_closing_tol, v_ref + rel_vl), 0.0)
+    probe = EDACC(params, n, compiled=False)
+    d_des, d_min, d_max = probe.distances(v, vl)
+    gap = np.maximum(pick(d_min - 0.5, d_min, d_min + 0.5 * hd, d_min + hd, d_min + hd + 0.5, d_des - 0.5, d_des,
+                          d_max - 0.5, d_max, d_max + 0.5 * hd, d_max + hd, d_max + hd + 0.5, params.radar_range,
+                          params.radar_range + 0.5, np.inf), 0.0)
+    vl = np.where(np.isfinite(gap), vl, np.nan)
+    jump = params.cutin_gap_jump
+    prev_gap = pick(np.nan, np.inf, gap - (vl - v) * dt + jump, gap - (vl - v) * dt + jump + 0.5, gap)
+    ref_gap = pick(np.nan, d_des - 1.0, d_des - params.cutin_recovery_rate * dt, gap)
+    m = Measurements(v=v, gap=gap, v_leader=vl, v_set=v_set, v_limit=v_limit, next_limit=next_limit,
+                     next_limit_dist=pick(50.0, 0.0), grade=pick(0.03, 0.0), flat=f[:, 2], set=f[:, 0], fault=f[:, 1],
+                     full_load=pick(1.0, 0.0, 0.0).astype(bool))
+    state = dict(mode=mode.astype(np.int8), time_in_mode=tim, integral=pick(0.4, -0.3), v_ref_f=pick(np.nan, v + 0.5),
+                 a_prev=pick(np.nan, -1.0, 0.0, 1.0), flat_hold=pick(-1.0, 0.0), gap_integral=pick(5.0, -2.0),
+                 prev_gap=prev_gap, ref_gap=ref_gap)
+    return m, state
+
+
+@pytest.mark.skipif(not __import__("cosim.vehicle.jit", fromlist=["NUMBA_AVAILABLE"]).NUMBA_AVAILABLE,
+                    reason="numba not importable: no kernel to compare with")
+@pytest.mark.parametrize("variant", range(7))
+def test_edacc_numpy_reference_equals_the_kernel_on_every_boundary(variant):
+    # the numpy reference (EDACC._step_numpy and its laws) against the compiled kernel, which mirrors
+    # it operation by operation (docs/controller.md, tests/test_kernels.py); here on the boundaries of
+    # every predicate and law, where a `<` against a `<=` or a lost hysteresis term shows
+    import copy
+    import warnings
+
+    from test_kernels import PARAM_VARIANTS, STATE_ARRAYS, assert_same
+
+    from cosim.control.edacc import EDACC
+
+    params, dt = PARAM_VARIANTS[variant], 0.1
+    m, state = _boundary_grid(params, dt)
+    n = m.v.size
+    ref, cmp = EDACC(params, n, compiled=False), EDACC(params, n, compiled=True)
+    for c in (ref, cmp):
+        c.fsm.mode, c.fsm.time_in_mode = state["mode"].copy(), state["time_in_mode"].copy()
+        for name in STATE_ARRAYS:
+            setattr(c, name, state[name].copy())
+    m2 = copy.copy(m)
+    modes = set()
+    for k in range(3):  # the kernel's updated state feeds the next step
+        with warnings.catch_warnings():  # the reference's NaN arithmetic is deliberate, and silenced where it is
+            warnings.simplefilter("error", RuntimeWarning)
+            x = ref.step(m, dt)
+        y = cmp.step(m2, dt)
+        for field in ("mode", "a_des", "engaged", "v_ref", "d_des", "d_min", "d_max"):
+            assert_same(f"step {k}: {field}", getattr(x, field), getattr(y, field))
+        assert_same(f"step {k}: time_in_mode", ref.fsm.time_in_mode, cmp.fsm.time_in_mode)
+        for name in STATE_ARRAYS + ("vl_prev", "a_lead"):
+            assert_same(f"step {k}: {name}", getattr(ref, name), getattr(cmp, name))
+            assert getattr(ref, name).dtype == getattr(cmp, name).dtype == np.float64, name
+        modes |= set(x.mode.tolist())
+        m.v = m2.v = np.maximum(m.v + dt * np.nan_to_num(x.a_des), 0.0)
+    assert len(modes) >= 6  # the grid reaches most modes (so that the comparison means something)
