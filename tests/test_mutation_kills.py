@@ -335,6 +335,9 @@ def test_cacc_step_equals_the_law_written_out_per_host(params, given_a):
         gap = np.where(rng.random(n) < 0.15, np.inf, rng.uniform(0.5, 170.0, n))
         gap = np.where(rng.random(n) < 0.1, p.radar_range, gap)  # exactly at the range: still seen
         vl = np.where(np.isfinite(gap), rng.uniform(0.0, 35.0, n), np.nan)
+        # exactly at d_min (CACC.distances' operations; it does not depend on h): not yet too close
+        at_d_min = p.min_gap_floor + p.reaction_time * v + np.maximum(v * v - vl * vl, 0.0) / (2.0 * p.max_decel)
+        gap = np.where(np.isfinite(gap) & (rng.random(n) < 0.1), at_d_min, gap)
         set_ = rng.random(n) < 0.9
         fault = rng.random(n) < 0.05
         age = rng.choice([0.05, 0.1, 0.2, 0.3, 0.31, 0.5, np.inf], n)
@@ -1187,3 +1190,31 @@ def test_edacc_numpy_reference_equals_the_kernel_on_every_boundary(variant):
         modes |= set(x.mode.tolist())
         m.v = m2.v = np.maximum(m.v + dt * np.nan_to_num(x.a_des), 0.0)
     assert len(modes) >= 6  # the grid reaches most modes (so that the comparison means something)
+
+
+@pytest.mark.parametrize("kind", ["driveline", "lag"])
+def test_the_numpy_plants_keep_the_flat_flags_boolean(kind):
+    # the plants' state arrays keep their dtypes (flat: bool), which the kernels' signatures and the
+    # numpy reference's masks rely on (cosim/control/plants.py, DrivelineVehicle's docstring): flags
+    # given as 0/1 integers act exactly as the booleans
+    from cosim.control.plants import make_plant
+
+    runs = []
+    for flat in (np.array([0, 1, 1]), np.array([False, True, True])):
+        p = make_plant(kind, vp.paper_car(), np.array([10.0, 10.0, 20.0]), dt_plant=0.01, tau=0.5, compiled=False)
+        act = [p.actuate(np.array([0.5, -1.0, 0.2]), np.ones(3, bool), np.zeros(3), flat, 0.1) for _ in range(3)]
+        assert p.model.flat.dtype == np.bool_ and p.model.flat.tolist() == [False, True, True]
+        runs.append(np.concatenate([np.concatenate([a.v_next, a.brake_torque, a.gear]) for a in act]))
+    np.testing.assert_array_equal(runs[0], runs[1])
+
+
+def test_excerpt_quotes_a_long_value_in_exactly_excerpt_characters():
+    from cosim.control.params import EXCERPT, _excerpt
+
+    assert _excerpt("fast") == "'fast'"  # short: its repr, whole
+    exact = "x" * (EXCERPT - 2)  # repr adds two quotes: exactly EXCERPT characters, still whole
+    assert _excerpt(exact) == repr(exact) and len(_excerpt(exact)) == EXCERPT
+    long = "y" * 10_000
+    got = _excerpt(long)
+    assert len(got) == EXCERPT and got == repr(long)[:EXCERPT - 3] + "..."
+    assert _excerpt(None) == "None" and _excerpt(1.5) == "1.5"
