@@ -1118,7 +1118,8 @@ def _boundary_grid(params: ControllerParams, dt: float):
     hv, hd = params.speed_hysteresis, params.gap_hysteresis
     flags = ((True, False, False), (False, False, False), (True, True, False), (True, False, True))  # set, fault, flat
     rows = np.array(list(itertools.product(
-        (0.0, 0.005, 8.0, 22.0), (np.inf, 15.0, 25.0, 40.0), (-hv - 1.0, -hv, 0.0, hv, hv + 1.0, -30.0, np.nan),
+        (0.0, 0.005, params.standstill_speed, 8.0, 22.0), (np.inf, 15.0, 25.0, 40.0),
+        (-hv - 1.0, -hv, 0.0, hv, hv + 1.0, -30.0, np.nan),
         [int(x) for x in Mode], (0.05, 2.0), range(len(flags)))))
     v, v_limit, rel_vl, mode, tim, fl = rows.T
     f = np.array(flags)[fl.astype(int)]
@@ -1130,7 +1131,7 @@ def _boundary_grid(params: ControllerParams, dt: float):
                                                                                         np.arange(n)]
 
     v_set = np.full(n, 25.0)
-    next_limit = pick(10.0, np.inf, np.inf)
+    next_limit = pick(10.0, 0.5, np.inf, np.inf)  # 0.5: a plan below the feed-forward's 0.1 m/s floor at its sign
     v_ref = np.minimum(v_set, v_limit) if params.use_speed_limit else v_set
     # NaN: the leader exactly at the cut-in detector's closing tolerance below the host (v - cutin_closing_tol)
     vl = np.maximum(np.where(np.isnan(rel_vl), v - params.cutin_closing_tol, v_ref + rel_vl), 0.0)
@@ -1148,13 +1149,15 @@ def _boundary_grid(params: ControllerParams, dt: float):
                      full_load=pick(1.0, 0.0, 0.0).astype(bool))
     state = dict(mode=mode.astype(np.int8), time_in_mode=tim, integral=pick(0.4, -0.3), v_ref_f=pick(np.nan, v + 0.5),
                  a_prev=pick(np.nan, -1.0, 0.0, 1.0), flat_hold=pick(-1.0, 0.0), gap_integral=pick(5.0, -2.0),
-                 prev_gap=prev_gap, ref_gap=ref_gap)
+                 prev_gap=prev_gap, ref_gap=ref_gap,
+                 # the leader's speed a step ago and its filtered acceleration (the Brake law's b_lead)
+                 vl_prev=vl + pick(0.0, 0.3, -0.3, np.nan), a_lead=pick(0.0, -2.0, 1.0))
     return m, state
 
 
 @pytest.mark.skipif(not __import__("cosim.vehicle.jit", fromlist=["NUMBA_AVAILABLE"]).NUMBA_AVAILABLE,
                     reason="numba not importable: no kernel to compare with")
-@pytest.mark.parametrize("variant", range(7))
+@pytest.mark.parametrize("variant", range(8))
 def test_edacc_numpy_reference_equals_the_kernel_on_every_boundary(variant):
     # the numpy reference (EDACC._step_numpy and its laws) against the compiled kernel, which mirrors
     # it operation by operation (docs/controller.md, tests/test_kernels.py); here on the boundaries of
@@ -1166,13 +1169,14 @@ def test_edacc_numpy_reference_equals_the_kernel_on_every_boundary(variant):
 
     from cosim.control.edacc import EDACC
 
-    params, dt = PARAM_VARIANTS[variant], 0.1
+    variants = PARAM_VARIANTS + [ControllerParams(kp=0.3, ki=0.6)]  # T_f = k_p / k_I = 0.5 s, below 1 s
+    params, dt = variants[variant], 0.1
     m, state = _boundary_grid(params, dt)
     n = m.v.size
     ref, cmp = EDACC(params, n, compiled=False), EDACC(params, n, compiled=True)
     for c in (ref, cmp):
         c.fsm.mode, c.fsm.time_in_mode = state["mode"].copy(), state["time_in_mode"].copy()
-        for name in STATE_ARRAYS:
+        for name in STATE_ARRAYS + ("vl_prev", "a_lead"):
             setattr(c, name, state[name].copy())
     m2 = copy.copy(m)
     modes = set()
