@@ -140,8 +140,9 @@ class HostGroup:
         else:
             decision = self.controller.step(m, dt)
             act = self.plant.actuate(decision.a_des, decision.engaged, m.grade, m.flat, dt)
-        with np.errstate(invalid="ignore"):  # NaN throttle (no engine): never at full load
-            self._full_load = act.throttle >= FULL_THROTTLE
+        # NaN throttle (no engine): never at full load (a comparison with NaN is False and sets no
+        # floating-point flag, so it needs no np.errstate)
+        self._full_load = act.throttle >= FULL_THROTTLE
         return HostStep(decision, act)
 
     def engage(self) -> None:

@@ -58,7 +58,7 @@ class Takeover:
         fault, engaged = np.asarray(fault, bool), np.asarray(engaged, bool)
         if not self.p.enabled:
             return self._none, self._none
-        if not self.busy and not fault.any():  # the full rules below would change only this
+        if not self.busy and not np.count_nonzero(fault):  # the full rules below would change only this
             self._was_engaged = engaged.copy()
             return self._none, self._none
         dropped = self._was_engaged & ~engaged & fault

@@ -43,7 +43,7 @@ from . import ring_traffic, sumolog
 from .arrivals import Arrivals, DropArrived, LiveFlags, widen
 from .networks import NetworkInfo, network
 from .sensing import Sensors, road_facts
-from .session import SumoSession
+from .session import Calls, SumoSession
 
 __all__ = ["BridgeError", "CoSimulation", "SumoSession", "VariantResult", "run_variant", "sumo_args"]
 
@@ -105,8 +105,9 @@ class _Presence:
     `arrived`: the hosts that reached their route's end in the last step (string order; the bridge
     takes them); `lost`: hosts gone otherwise (an error)."""
 
-    def __init__(self, api, hosts: Sequence[str]):
+    def __init__(self, api, hosts: Sequence[str], calls=None):
         self.api = api
+        self.calls = calls if calls is not None else Calls(api)
         self.hosts = set(hosts)  # the hosts still driving
         self.order = {v: i for i, v in enumerate(hosts)}  # string position (hosts may be demand cars)
         self.ids = set(api.vehicle.getIDList())
@@ -115,8 +116,8 @@ class _Presence:
         self.arrived: list[str] = []
 
     def after_step(self, teleported: bool) -> None:
-        sim = self.api.simulation
-        gone = sim.getArrivedIDList()
+        c = self.calls
+        gone = c.arrived()
         if gone and self.hosts.intersection(gone):
             self.arrived = sorted(self.hosts.intersection(gone), key=self.order.__getitem__)
             self.hosts.difference_update(gone)
@@ -126,7 +127,9 @@ class _Presence:
             self.ids = set(self.api.vehicle.getIDList())
             self.lost = sorted(self.hosts - self.ids, key=self.order.__getitem__)
             return
-        self.ids.update(sim.getDepartedIDList())
+        departed = c.departed()
+        if departed:
+            self.ids.update(departed)
         if gone:
             self.ids.difference_update(gone)
 
@@ -409,7 +412,7 @@ class CoSimulation:
         res.hosts, res.taken_over = list(self.host_ids), list(self.taken_over)
         res.start_m = [round(float(x), 3) for x in getattr(self, "start_m", ())]
         sensors = self.sensors(session)
-        presence = _Presence(api, self.host_ids)
+        presence = _Presence(api, self.host_ids, calls)
         arrivals = Arrivals(n)  # hosts that completed their route: parked, not commanded, not logged
         live = last = None  # the string positions still driving (None: all), the last n-row snapshot
         log = LogRows(DropArrived(writer, self.host_ids, arrivals), variant=self.var.name, host_ids=self.host_ids,
@@ -429,6 +432,8 @@ class CoSimulation:
         report = max(self.n_steps // 100, 1)
         senses = any(not group_kind(b.controller).sumo_model for b in self.blocks)  # cosim drives some host
         radar_v2v = sc.penetration is not None  # a CACC host's V2V partner: its radar leader, if a host
+        lead_v = self.lead_v.tolist() if sc.lead else None  # m/s, the lead's speed per step
+        sumo_step = calls.step  # simulationStep (without libsumo's step-listener loop: cosim adds none)
         pause = StepGC().__enter__()  # the collector looks at young objects only, every few steps (cosim.stepgc)
         try:
             for k in range(self.n_steps + 1):
@@ -457,7 +462,8 @@ class CoSimulation:
                 logged = k % every == 0
                 tracked = logged or (k + 1) % every == 0  # the next step's jerk needs this step's speeds
                 self.flags.update(t)
-                self._cut_ins(api, t, cut_state, presence.ids)
+                if cut_state:
+                    self._cut_ins(api, calls, t, cut_state, presence.ids)
                 others = [(v, roles[v]) for v in scripted if v in presence.ids] if tracked else None
                 if live is None:
                     snap = sensors.snapshot(t, hv, self.flags, refresh_gps=k in sign_steps, others=others,
@@ -469,8 +475,9 @@ class CoSimulation:
                 last = snap
                 # --- SUMO's backstop may have changed a commanded speed: the plant takes it as its state
                 override = np.abs(hv - commanded) > 1e-6
-                if override.any():
-                    res.overrides += int(override.sum())
+                n_over = np.count_nonzero(override)  # (cheaper than .any() on a few hosts)
+                if n_over:
+                    res.overrides += n_over
                     for _, g, sl, _ in driven:
                         if override[sl].any():
                             g.plant.set_speed(hv[sl])
@@ -503,22 +510,23 @@ class CoSimulation:
                     else:
                         list(map(calls.set_speed, ids, v_next.tolist()))
                         commanded[sl] = v_next
-                if sc.lead and "lead" in presence.ids:
-                    calls.set_speed("lead", float(self.lead_v[k + 1]))
+                if lead_v is not None and "lead" in presence.ids:
+                    calls.set_speed("lead", lead_v[k + 1])
                 if logged:
                     log.record(snap, steps, override, self.takeover.human)
                 motion.track(snap.others)
                 # collisions and teleports of this step happen in simulationStep
-                api.simulationStep()
-                collisions = api.simulation.getCollisions()
-                for c in collisions:
-                    pair = (c.collider, c.victim)
-                    if pair not in active_pairs:
-                        res.collisions.append({"t": round(t + dt, 6), "collider": c.collider, "victim": c.victim,
-                                               "type": c.type, "lane": c.lane, "pos": round(c.pos, 3)})
-                    active_pairs.add(pair)
-                active_pairs &= {(c.collider, c.victim) for c in collisions}
-                teleports = api.simulation.getStartingTeleportNumber()
+                sumo_step()
+                collisions = calls.collisions()
+                if collisions or active_pairs:
+                    for c in collisions:
+                        pair = (c.collider, c.victim)
+                        if pair not in active_pairs:
+                            res.collisions.append({"t": round(t + dt, 6), "collider": c.collider, "victim": c.victim,
+                                                   "type": c.type, "lane": c.lane, "pos": round(c.pos, 3)})
+                        active_pairs.add(pair)
+                    active_pairs &= {(c.collider, c.victim) for c in collisions}
+                teleports = calls.teleports()
                 res.teleports += teleports
                 if teleports:
                     res.teleport_list += [{"t": round(t + dt, 6), "vehicle": v}
@@ -600,7 +608,7 @@ class CoSimulation:
             api.vehicle.setSpeedMode(vid, 65 if self.sc.hosts.backstop else 0)
             api.vehicle.setTau(vid, addl.HOST_TAU)
 
-    def _cut_ins(self, api, t: float, state: list[dict], present: set[str]) -> None:
+    def _cut_ins(self, api, calls, t: float, state: list[dict], present: set[str]) -> None:
         h = self.sc.hosts
         eps = 1e-9
         for i, (c, st) in enumerate(zip(self.sc.cut_ins, state)):
@@ -622,7 +630,7 @@ class CoSimulation:
                 api.vehicle.setLaneChangeMode(vid, 0)
                 st["pending"] = False
             if st["added"] and vid in present:
-                api.vehicle.setSpeed(vid, c.speed)
+                calls.set_speed(vid, c.speed)
                 if not st["cut"] and t >= c.at - eps:
                     api.vehicle.setLaneChangeMode(vid, c.lane_change_mode)
                     api.vehicle.changeLane(vid, h.lane, 1e6)

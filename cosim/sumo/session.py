@@ -34,6 +34,12 @@ class Calls:
     lane_max_speed: Callable[[str], float]
     lane_edge: Callable[[str], str]
     edge_lanes: Callable[[str], int]
+    # per step, not per vehicle
+    step: Callable[[], None]
+    collisions: Callable[[], tuple]
+    teleports: Callable[[], int]
+    arrived: Callable[[], tuple]
+    departed: Callable[[], tuple]
 
     def __init__(self, api: Any):
         raw = getattr(api, "_libsumo", None)
@@ -48,6 +54,12 @@ class Calls:
             self.lane_max_speed = raw.lane_getMaxSpeed
             self.lane_edge = raw.lane_getEdgeID
             self.edge_lanes = raw.edge_getLaneNumber
+            # libsumo.simulationStep without its step-listener loop (cosim registers no step listener)
+            self.step = raw.simulation_step
+            self.collisions = raw.simulation_getCollisions
+            self.teleports = raw.simulation_getStartingTeleportNumber
+            self.arrived = raw.simulation_getArrivedIDList
+            self.departed = raw.simulation_getDepartedIDList
         else:  # traci (sumo-gui): its methods; getLeader returns None when there is no leader
             V = api.vehicle
             get_leader = V.getLeader
@@ -61,6 +73,11 @@ class Calls:
             self.lane_max_speed = api.lane.getMaxSpeed
             self.lane_edge = api.lane.getEdgeID
             self.edge_lanes = api.edge.getLaneNumber
+            self.step = api.simulationStep
+            self.collisions = api.simulation.getCollisions
+            self.teleports = api.simulation.getStartingTeleportNumber
+            self.arrived = api.simulation.getArrivedIDList
+            self.departed = api.simulation.getDepartedIDList
 
 
 class SumoSession:
