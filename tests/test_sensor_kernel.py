@@ -112,3 +112,10 @@ def test_every_fault_at_once_changes_the_readings_and_both_paths_agree():
               FaultSpec("stuck", at=2.5, duration=0.5, host=2), FaultSpec("gps_limit", at=0.0, limit=30.0))
     for labels in (False, True):
         assert both_read(3, RadarParams(), faults, 50, 3, labels)
+
+
+@pytest.mark.parametrize("faults", [(), (FaultSpec("ghost", at=0.3, duration=0.5, distance=10.0),)])
+def test_noise_floor_drawn_in_blocks_reads_as_the_numpy_path(faults):
+    # n = 700: the compiled path draws its noise floor (the only draw without dropout or noise
+    # faults) two steps at a time, so 9 steps cross several blocks and end inside one
+    assert both_read(700, RadarParams(), faults, 9, 11, True)

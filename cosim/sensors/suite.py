@@ -16,7 +16,9 @@ and `new_target` set (the radar's track is a new object this step).  The world's
 
 Random draws come from one Generator seeded from the scenario seed with its own spawn key,
 drawn every step for the nominal radar's noise and at the steps where a noise or dropout fault
-is active: the same seed gives the same run.
+is active: the same seed gives the same run.  (The compiled path draws the noise floor for many
+steps at once when it is the only draw, i.e. without dropout and noise faults: the same numbers,
+since a Generator fills an array in order; a step without faults then builds no fault lists.)
 
 Two paths give the same readings (tests/test_sensor_kernel.py): the numpy code here (the
 reference, and the fallback without numba) and the numba kernel of steps 1-5
@@ -39,6 +41,7 @@ from .faults import FaultSpec
 from .radar import AlphaBeta, DelayLine, RadarParams, steps_of
 
 SENSOR_STREAM = 0x53454E53  # spawn key of the sensors' random stream ("SENS")
+_BLOCK_VALUES = 4096  # the compiled path draws the noise floor this many values at a time (when it is the only draw)
 
 
 class SensorSuite:
@@ -96,6 +99,24 @@ class SensorSuite:
         self._no_stuck = np.zeros(n, bool)
         f = self.filter
         self._track = (f.r, f.rd) if f is not None else (np.full(n, np.inf), np.full(n, np.nan))
+        radar = self.radar
+        self._radar_args = (radar.noisy, float(radar.sigma_gap), float(radar.sigma_rate))
+        self._filter_args = (f is not None, float(radar.alpha), float(radar.beta), self.dt)
+        # Without dropout or noise faults the noise floor is the stream's only draw: it is drawn for
+        # _BLOCK steps at once, which gives the same numbers (a Generator fills an array in order)
+        self._one_draw = radar.noisy and not self._by_kind["dropout"] and not self._by_kind["noise"]
+        self._block = max(1, _BLOCK_VALUES // max(2 * n, 1))
+        self._e_block, self._e_next = self._e_none[None], self._block  # (steps, 2, n) drawn, next row
+
+    def _noise_floor(self) -> np.ndarray:
+        """The noise floor's standard normal draws (2, n) of this step (see _setup_compiled)."""
+        if not self._one_draw:
+            return self.rng.standard_normal((2, self.n))
+        i = self._e_next
+        if i >= self._block:
+            self._e_block, i = self.rng.standard_normal((self._block, 2, self.n)), 0
+        self._e_next = i + 1
+        return self._e_block[i]
 
     def id_codes(self, ids) -> np.ndarray:
         """int64 codes of the target IDs `ids` (Labels, or a sequence of strings) in `self.codes`."""
@@ -119,6 +140,16 @@ class SensorSuite:
     def _read_compiled(self, snap, k: int, t: float, v):
         n, rng, none = self.n, self.rng, self._none
         codes = self.id_codes(snap.leader)
+        if not self.faults:  # the nominal radar alone: no fault lists to build
+            gap, vl, new = np.empty(n), np.empty(n), np.empty(n, bool)
+            r, rd = self._track
+            h_gap, h_rate, h_id = self._h
+            e_nom = self._noise_floor() if self.radar.noisy else self._e_none
+            self._kernel(k, v, snap.gap, snap.v_leader, codes, *none[:4], h_gap, h_rate, h_id, self._lag,
+                         none[0], none[1], none[4], *self._radar_args, e_nom, none[0], none[1], none[2], none[5],
+                         self._prev_code, *self._filter_args, r, rd, self._no_stuck, self._frozen,
+                         self._frozen_gap, self._frozen_vl, gap, vl, new)
+            return _replaced(snap, gap=gap, v_leader=vl, new_target=new)
         ghosts = self._active_compiled(t, "ghost")
         if ghosts:
             g = (np.array([m for _, m in ghosts]), np.array([f.distance for f, _ in ghosts], float),
@@ -137,7 +168,7 @@ class SensorSuite:
         else:
             d = (none[0], none[1], none[4])
         noisy = self.radar.noisy
-        e_nom = rng.standard_normal((2, n)) if noisy else self._e_none
+        e_nom = self._noise_floor() if noisy else self._e_none
         noise = self._active_compiled(t, "noise")
         if noise:
             q = (np.array([m for _, m in noise]), np.array([f.sigma_gap for f, _ in noise], float),
