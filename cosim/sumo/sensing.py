@@ -145,6 +145,9 @@ class Sensors:
         self._min_gap_of: dict[str, float] = {}
         self._others_named: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}  # (IDs, roles) -> their object arrays
         self._zeros = np.zeros(self.n)
+        self._last_lid: list[str] | None = None  # the hosts' leader IDs of the last step, and what they say
+        self._leader_ids: tuple = ()
+        self._others_lanes: dict[tuple, tuple] = {}  # the others' lane rows -> their (edge, lane, v_limit)
 
     # ------------------------------------------------------------------ reads
     def speeds(self) -> np.ndarray:
@@ -176,19 +179,27 @@ class Sensors:
         # --- radar: getLeader's gap excludes the host's minGap; add it back for the true bumper gap
         lid, raw_gap = zip(*radar) if n else ((), ())
         lid = list(lid)
-        gap = np.fromiter(raw_gap, dtype=float, count=n) + self.min_gap
+        gap = np.array(raw_gap, dtype=float)
+        gap += self.min_gap
         if self.neighbor_radar:
             lanes = self.lanes
             side = lanes.side[codes].nonzero()[0]
             if side.size:
                 self._neighbours(side, codes, lid, gap)
-        pos = np.fromiter(map(self.pos.get, lid, repeat(-1)), dtype=np.intp, count=n)
-        in_range = (pos != -2) & (gap <= self.radar_range)
+        if lid != self._last_lid:  # the hosts' leaders change rarely: what their IDs say, once
+            pos = np.array(list(map(self.pos.get, lid, repeat(-1))), dtype=np.intp)
+            is_host = pos >= 0
+            # a leader at all, a host, another vehicle; the host's index (0 for others), its code
+            self._leader_ids = (pos != -2, is_host, pos == -1, np.maximum(pos, 0), np.where(is_host, pos, self._no_leader))
+            self._last_lid = lid
+        seen, is_host, is_other, host_at, host_code = self._leader_ids
+        in_range = gap <= self.radar_range
+        in_range &= seen
         gap = np.where(in_range, gap, np.inf)
-        host_leader = in_range & (pos >= 0)
-        v_leader = np.where(host_leader, v[np.maximum(pos, 0)], np.nan)
-        leader = np.where(host_leader, pos, self._no_leader)  # codes into self.vids
-        foreign = (in_range & (pos == -1)).nonzero()[0]
+        host_leader = in_range & is_host
+        v_leader = np.where(host_leader, v[host_at], np.nan)
+        leader = np.where(host_leader, host_code, self._no_leader)  # codes into self.vids
+        foreign = (in_range & is_other).nonzero()[0]
         speed_of: dict[str, float] = {}
         for i in foreign.tolist():  # leaders that are not hosts (lead, cut-ins, traffic): one read each
             vid = lid[i]
@@ -244,10 +255,18 @@ class Sensors:
                         x=x, edge=edge, lane=lane)
         if other is not None:
             o, o_rows = other
-            o_codes = np.array(o_rows, dtype=np.intp)
-            o.edge = lanes.edge[o_codes]
-            o.lane = lanes.index[o_codes]
-            o.v_limit = lanes.limit[o_codes]
+            key = tuple(o_rows)
+            cols = self._others_lanes.get(key)  # the same few lanes step after step: read-only arrays, once
+            if cols is None or self.dynamic_limits:
+                o_codes = np.array(o_rows, dtype=np.intp)
+                cols = (lanes.edge[o_codes], lanes.index[o_codes], lanes.limit[o_codes])
+                if not self.dynamic_limits:  # a lane's limit never changes: keep them
+                    if len(self._others_lanes) > 64:
+                        self._others_lanes.clear()
+                    for a in cols:
+                        a.flags.writeable = False
+                    self._others_lanes[key] = cols
+            o.edge, o.lane, o.v_limit = cols
             snap.others = o
         return snap
 
