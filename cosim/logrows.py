@@ -8,8 +8,9 @@ of cosim.layout.COLUMN_NAMES: numpy arrays, and the string columns as cosim.sens
 
 String columns are int32 codes into one vocabulary per column (missing "" is code 0), not
 object arrays: a host's vehicle ID, controller and role codes are fixed, the state code is
-the mode value + 1, and leader and edge arrive from the sensors as Labels whose words are
-translated once (then one numpy take per step).  Object arrays are accepted too: a dict
+the mode value + 1 (the mode value is written, and 1 added once per chunk), and leader and
+edge arrive from the sensors as Labels whose words are translated once (then one numpy take
+per step).  Object arrays are accepted too: a dict
 lookup per value, by their tuple for the few other vehicles of a step, and once for a
 read-only array passed again (the harness's constant columns).
 The writer builds arrow dictionary arrays from the codes and casts them to strings, which
@@ -39,7 +40,6 @@ _STR_COLUMNS = tuple(c.name for c in COLUMNS if c.kind == STR)
 _OTHER_STR = ("vehicle", "role", "edge", "leader")  # the string columns of the other vehicles' rows
 _SMALL = 16  # string columns this short are looked up by their tuple of values (LogRows._codes)
 _STATE_WORDS = ("", *LABEL_ARRAY)  # state code = mode value + 1; 0 = "" (SUMO-driven hosts, non-hosts)
-_STATE_CODE = np.arange(1, len(LABEL_ARRAY) + 1, dtype=np.int32)  # mode value -> state code
 _STATE_OBJECT = np.array(LABEL_ARRAY, dtype=object)  # mode value -> state label (codes=False)
 # what the numeric columns start as in a fresh chunk (see LogRows._new_buffers)
 _PREFILL = {c.name: _MISSING[c.kind] for c in COLUMNS if c.host_only and c.kind != STR}
@@ -137,10 +137,10 @@ class LogRows:
         if codes:
             self._host_codes = {"vehicle": self.vocab["vehicle"].codes(self.host_ids.tolist()),
                                 "controller": self.vocab["controller"].codes(self.controllers.tolist())}
-            self._host_role, self._variant_code, self._state_of = self.vocab["role"]["host"], self.vocab["variant"][variant], _STATE_CODE
+            self._host_role, self._variant_code = self.vocab["role"]["host"], self.vocab["variant"][variant]
         else:
             self._host_codes = {"vehicle": self.host_ids, "controller": self.controllers}
-            self._host_role, self._variant_code, self._state_of = "host", variant, _STATE_OBJECT
+            self._host_role, self._variant_code = "host", variant
         self._tables: dict[str, tuple] = {}  # column -> (words list, its translation to codes)
         self._seen: dict[str, dict] = {name: {} for name in _STR_COLUMNS}  # column -> {id: (array, codes)}
         self._small: dict[str, dict] = {name: {} for name in _STR_COLUMNS}  # column -> {IDs: codes}
@@ -159,6 +159,8 @@ class LogRows:
                              if c.kind == STR
                              else np.empty(cap, dtype=_BUFFER[c.kind])) for c in COLUMNS}
         self.buf["variant"][:] = self._variant_code
+        if self.codes:  # a host's mode value goes in as it is, and `_fill_steps` adds 1 (-1 + 1: "")
+            self.buf["state"][:] = -1
         self.used = 0
 
     def _codes(self, name: str, values) -> np.ndarray:
@@ -243,7 +245,7 @@ class LogRows:
                     b["state"][g] = ""
                 continue
             d, act = hs.decision, hs.actuation
-            b["state"][g] = self._state_of[d.mode]
+            b["state"][g] = d.mode if self.codes else _STATE_OBJECT[d.mode]
             for name in _DECISION:
                 b[name][g] = getattr(d, name)
             for name in _ACTUATION:
@@ -307,6 +309,8 @@ class LogRows:
             b["v_set"][rows] = np.tile(self.v_set, k)
         gap = b["gap"][:u]
         gap[np.isinf(gap)] = np.nan
+        if self.codes:  # mode value -> state code (mode + 1: _STATE_WORDS); the -1 of the rows without one -> 0 ("")
+            b["state"][:u] += 1
 
     def flush(self) -> None:
         """Hand the rows so far to the writer (rows still waiting for their acceleration keep NaN)."""

@@ -630,7 +630,9 @@ class CoSimulation:
                 api.vehicle.setLaneChangeMode(vid, 0)
                 st["pending"] = False
             if st["added"] and vid in present:
-                calls.set_speed(vid, c.speed)
+                if not st.get("speed_set"):  # at speedMode 0 a setSpeed holds until setSpeed -1: once is enough
+                    calls.set_speed(vid, c.speed)
+                    st["speed_set"] = True
                 if not st["cut"] and t >= c.at - eps:
                     api.vehicle.setLaneChangeMode(vid, c.lane_change_mode)
                     api.vehicle.changeLane(vid, h.lane, 1e6)
