@@ -69,6 +69,7 @@ class LaneTable(dict):
         self.side = np.empty(0, dtype=bool)  # a lane on either side
         self.limit = np.empty(0)
         self.ids: list[str] = []
+        self.modes: list[tuple[int, ...]] = []  # per row, the getNeighbors modes of the lanes beside it
 
     def __missing__(self, lane: str) -> int:
         c = self.calls
@@ -85,6 +86,7 @@ class LaneTable(dict):
         self._index.append(index)
         self._left.append(index < lanes - 1 or (self.facts.opposite and index >= 0))
         self._right.append(index > 0)
+        self.modes.append((2,) * self._left[-1] + (3,) * self._right[-1])  # getNeighbors modes: left-, right-ahead
         self._limit.append(limit)
         self.edge = np.array(self._edge, dtype=object)
         self.edge_code = np.array([self.edges[e] for e in self._edge], dtype=np.int32)  # into edges.words
@@ -143,8 +145,9 @@ class Sensors:
         self._lane_codes = np.empty(0, dtype=np.intp)
         self._lane_view: tuple | None = None
         self._min_gap_of: dict[str, float] = {}
-        self._others_named: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}  # (IDs, roles) -> their object arrays
+        self._others_named: dict[tuple, tuple] = {}  # (IDs, roles, leaders) -> their (read-only) object arrays
         self._zeros = np.zeros(self.n)
+        self._side: list[int] = []  # the hosts on a lane with a lane beside it (getNeighbors)
         self._last_lid: list[str] | None = None  # the hosts' leader IDs of the last step, and what they say
         self._leader_ids: tuple = ()
         self._others_lanes: dict[tuple, tuple] = {}  # the others' lane rows -> their (edge, lane, v_limit)
@@ -175,17 +178,14 @@ class Sensors:
             codes = self.lanes.codes(lane_ids)
             codes.flags.writeable = False
             self._last_lanes, self._lane_codes = lane_ids, codes
+            self._side = self.lanes.side[codes].nonzero()[0].tolist()  # the hosts with a lane beside theirs
 
         # --- radar: getLeader's gap excludes the host's minGap; add it back for the true bumper gap
         lid, raw_gap = zip(*radar) if n else ((), ())
         lid = list(lid)
-        gap = np.array(raw_gap, dtype=float)
-        gap += self.min_gap
-        if self.neighbor_radar:
-            lanes = self.lanes
-            side = lanes.side[codes].nonzero()[0]
-            if side.size:
-                self._neighbours(side, codes, lid, gap)
+        gap = np.array(raw_gap, dtype=float) + self.min_gap
+        if self.neighbor_radar and self._side:
+            self._neighbours(self._side, codes, lid, gap)
         if lid != self._last_lid:  # the hosts' leaders change rarely: what their IDs say, once
             pos = np.array(list(map(self.pos.get, lid, repeat(-1))), dtype=np.intp)
             is_host = pos >= 0
@@ -270,21 +270,21 @@ class Sensors:
             snap.others = o
         return snap
 
-    def _neighbours(self, side: np.ndarray, codes: np.ndarray, lid: list, gap: np.ndarray) -> None:
+    def _neighbours(self, side: list[int], codes: np.ndarray, lid: list, gap: np.ndarray) -> None:
         """A car in the next lane whose body already overlaps the host's lane is seen by the radar too."""
-        nb, lanes = self.c.neighbors, self.lanes
-        for i in side.tolist():
-            vid, mg, r = self.ids[i], self.min_gap[i], codes[i]
+        nb, modes, ids, min_gap = self.c.neighbors, self.lanes.modes, self.ids, self.min_gap
+        for i in side:
+            vid = ids[i]
             best_id, best = (lid[i], gap[i]) if lid[i] else ("", math.inf)
-            for mode, ok in ((2, lanes.left[r]), (3, lanes.right[r])):  # left-ahead, right-ahead
-                if not ok:
-                    continue
+            found = False
+            for mode in modes[codes[i]]:  # 2: left-ahead, 3: right-ahead, where there is such a lane
                 for nid, dist in nb(vid, mode):
-                    g = dist + mg
+                    g = dist + min_gap[i]
                     if g < best and self._entering(nid, mode):
-                        best_id, best = nid, g
-            lid[i] = best_id
-            gap[i] = best
+                        best_id, best, found = nid, g, True
+            if found or not lid[i]:
+                lid[i] = best_id
+                gap[i] = best
 
     def _entering(self, nid: str, mode: int) -> bool:
         """A neighbour whose body already overlaps the host's lane (it is changing into it)."""
@@ -321,12 +321,12 @@ class Sensors:
         """Others (edge, lane and limit filled in by the caller) and their lane rows."""
         c, lanes, pos = self.c, self.lanes, self.pos
         m = len(vids)
-        num = np.empty((4, m))  # v, x, gap, v_leader
-        num.fill(math.nan)
+        nan = math.nan
+        v, x, gap, v_leader = [nan] * m, [nan] * m, [nan] * m, [nan] * m
         leader, rows = [""] * m, [0] * m
         for j, vid in enumerate(vids):
-            num[0, j] = speed_of[vid] if vid in speed_of else c.speed(vid)
-            num[1, j] = c.distance(vid)
+            v[j] = speed_of[vid] if vid in speed_of else c.speed(vid)
+            x[j] = c.distance(vid)
             rows[j] = lanes[c.lane_id(vid)]
             lead, g = c.leader(vid, self.other_range)
             if lead:
@@ -334,19 +334,22 @@ class Sensors:
                 if mg is None:
                     mg = self._min_gap_of[vid] = self.api.vehicle.getMinGap(vid)
                 p = pos.get(lead, -1)
-                num[2, j] = g + mg
+                gap[j] = g + mg
                 leader[j] = lead
-                num[3, j] = v_hosts[p] if p >= 0 else (speed_of[lead] if lead in speed_of else c.speed(lead))
-        key = (tuple(vids), tuple(roles))  # the same few vehicles step after step: their ID and role arrays once
+                v_leader[j] = v_hosts[p] if p >= 0 else (speed_of[lead] if lead in speed_of else c.speed(lead))
+        num = np.array((v, x, gap, v_leader), dtype=float).reshape(4, m)
+        # the same few vehicles (and leaders) step after step: their ID, role and leader arrays once
+        key = (tuple(vids), tuple(roles), tuple(leader))
         named = self._others_named.get(key)
         if named is None:
             if len(self._others_named) > 64:
                 self._others_named.clear()
-            named = self._others_named[key] = (np.array(vids, dtype=object), np.array(roles, dtype=object))
+            named = self._others_named[key] = (np.array(vids, dtype=object), np.array(roles, dtype=object),
+                                               np.array(leader, dtype=object))
             for a in named:
                 a.flags.writeable = False
         o = Others(vehicle=named[0], role=named[1], v=num[0], x=num[1], edge=None, lane=None, gap=num[2],
-                   leader=np.array(leader, dtype=object), v_leader=num[3], v_limit=None)
+                   leader=named[2], v_leader=num[3], v_limit=None)
         return o, rows
 
 
