@@ -145,6 +145,7 @@ class LogRows:
         self._seen: dict[str, dict] = {name: {} for name in _STR_COLUMNS}  # column -> {id: (array, codes)}
         self._small: dict[str, dict] = {name: {} for name in _STR_COLUMNS}  # column -> {IDs: codes}
         self._others_codes: dict[tuple, list] = {}  # the other vehicles' string values -> their codes
+        self._others_last: tuple | None = None  # the last step's read-only others arrays and their codes
         self._marks: list[tuple[int, int, float]] = []  # per step of this chunk: (first row, first host row, t)
         self._last_labels: dict[str, tuple] = {}  # column -> (the Labels of the last call, their codes)
 
@@ -258,7 +259,14 @@ class LogRows:
         if m:  # their numeric host-only columns, string_pos, controller and state stay missing
             vehicle, role, edge, leader = labels = (others.vehicle, others.role, others.edge, others.leader)
             nd = np.ndarray
-            if self.codes and m <= _SMALL and type(vehicle) is nd and type(role) is nd and type(edge) is nd and type(leader) is nd:
+            frozen = (self.codes and type(vehicle) is nd and type(role) is nd and type(edge) is nd and type(leader) is nd
+                      and not (vehicle.flags.writeable or role.flags.writeable or edge.flags.writeable
+                               or leader.flags.writeable))
+            same = self._others_last
+            if frozen and same is not None and same[0] is vehicle and same[1] is role and same[2] is edge and same[3] is leader:
+                # the same read-only arrays as the step before (cosim.sumo.sensing keeps them): the same codes
+                codes = same[4]
+            elif self.codes and m <= _SMALL and type(vehicle) is nd and type(role) is nd and type(edge) is nd and type(leader) is nd:
                 # the few other vehicles of a step: the codes of their four string columns at once,
                 # by their values (the same vehicles come back step after step)
                 key = (tuple(vehicle.tolist()), tuple(role.tolist()), tuple(edge.tolist()), tuple(leader.tolist()))
@@ -269,6 +277,8 @@ class LogRows:
                     codes = self._others_codes[key] = [self._codes(name, x) for name, x in zip(_OTHER_STR, labels)]
             else:
                 codes = [self._codes(name, x) for name, x in zip(_OTHER_STR, labels)]
+            # holds the arrays, so that their identity stays theirs
+            self._others_last = (vehicle, role, edge, leader, codes) if frozen else None
             b["vehicle"][ro], b["role"][ro], b["edge"][ro], b["leader"][ro] = codes
             if not self.codes:
                 b["controller"][ro] = ""
