@@ -23,6 +23,7 @@ host has arrived.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Sequence
@@ -432,6 +433,7 @@ class CoSimulation:
         report = max(self.n_steps // 100, 1)
         senses = any(not group_kind(b.controller).sumo_model for b in self.blocks)  # cosim drives some host
         radar_v2v = sc.penetration is not None  # a CACC host's V2V partner: its radar leader, if a host
+        cut_wake = -math.inf if cut_state else math.inf
         lead_v = self.lead_v.tolist() if sc.lead else None  # m/s, the lead's speed per step
         sumo_step = calls.step  # simulationStep (without libsumo's step-listener loop: cosim adds none)
         pause = StepGC().__enter__()  # the collector looks at young objects only, every few steps (cosim.stepgc)
@@ -462,8 +464,8 @@ class CoSimulation:
                 logged = k % every == 0
                 tracked = logged or (k + 1) % every == 0  # the next step's jerk needs this step's speeds
                 self.flags.update(t)
-                if cut_state:
-                    self._cut_ins(api, calls, t, cut_state, presence.ids)
+                if t >= cut_wake - 1e-9:  # a cut-in has something to do (cut_wake: when it may next)
+                    cut_wake = self._cut_ins(api, calls, t, cut_state, presence.ids)
                 others = [(v, roles[v]) for v in scripted if v in presence.ids] if tracked else None
                 if live is None:
                     snap = sensors.snapshot(t, hv, self.flags, refresh_gps=k in sign_steps, others=others,
@@ -608,38 +610,58 @@ class CoSimulation:
             api.vehicle.setSpeedMode(vid, 65 if self.sc.hosts.backstop else 0)
             api.vehicle.setTau(vid, addl.HOST_TAU)
 
-    def _cut_ins(self, api, calls, t: float, state: list[dict], present: set[str]) -> None:
+    def _cut_ins(self, api, calls, t: float, state: list[dict], present: set[str]) -> float:
+        """The cut-ins' actions due at t; returns the earliest time (s) at which one may act next
+        (before it, a call would do nothing)."""
         h = self.sc.hosts
         eps = 1e-9
         for i, (c, st) in enumerate(zip(self.sc.cut_ins, state)):
-            vid = f"cut_in{i}"
-            if not st["added"] and t >= c.at - c.lead_time - eps:
-                host = self.host_ids[c.host]
-                x_host = self.depart_dist[c.host] + api.vehicle.getDistance(host)
-                v_host = api.vehicle.getSpeed(host)
-                x_front = x_host + c.gap + c.length + (v_host - c.speed) * (c.at - t)
-                self._add(api, vid, addl.CUTIN_TYPE, x_front, c.from_lane, c.speed)
-                st["added"] = True
-                st["pending"] = True
+            if t < st.get("wake", -math.inf) - eps:
                 continue
-            if st.get("pending"):
-                if vid in api.simulation.getPendingVehicles():
-                    raise BridgeError(f"SUMO could not insert {vid} at t={t:g} s (left pending): "
-                                      "choose a larger cut_in gap or an empty lane")
-                api.vehicle.setSpeedMode(vid, 0)
-                api.vehicle.setLaneChangeMode(vid, 0)
-                st["pending"] = False
-            if st["added"] and vid in present:
-                if not st.get("speed_set"):  # at speedMode 0 a setSpeed holds until setSpeed -1: once is enough
-                    calls.set_speed(vid, c.speed)
-                    st["speed_set"] = True
-                if not st["cut"] and t >= c.at - eps:
-                    api.vehicle.setLaneChangeMode(vid, c.lane_change_mode)
-                    api.vehicle.changeLane(vid, h.lane, 1e6)
-                    st["cut"] = True
-                if c.leave_at is not None and not st["left"] and t >= c.leave_at - eps:
-                    api.vehicle.changeLane(vid, c.from_lane, 1e6)
-                    st["left"] = True
+            self._cut_in(api, calls, t, i, c, st, present, h, eps)
+            if not st["added"]:
+                st["wake"] = c.at - c.lead_time
+            elif st.get("pending") or not st.get("speed_set"):
+                st["wake"] = -math.inf  # the next step
+            elif not st["cut"]:
+                st["wake"] = c.at
+            elif c.leave_at is not None and not st["left"]:
+                st["wake"] = c.leave_at
+            else:
+                st["wake"] = math.inf
+        return min(st["wake"] for st in state)
+
+    def _cut_in(self, api, calls, t: float, i: int, c, st: dict, present: set[str], h, eps: float) -> None:
+        """One cut-in's actions due at t: insertion (c.lead_time before its cut), speedMode and lane-change
+        mode once SUMO has inserted it, its speed (once: it holds), the cut, the change back."""
+        vid = f"cut_in{i}"
+        if not st["added"] and t >= c.at - c.lead_time - eps:
+            host = self.host_ids[c.host]
+            x_host = self.depart_dist[c.host] + api.vehicle.getDistance(host)
+            v_host = api.vehicle.getSpeed(host)
+            x_front = x_host + c.gap + c.length + (v_host - c.speed) * (c.at - t)
+            self._add(api, vid, addl.CUTIN_TYPE, x_front, c.from_lane, c.speed)
+            st["added"] = True
+            st["pending"] = True
+            return
+        if st.get("pending"):
+            if vid in api.simulation.getPendingVehicles():
+                raise BridgeError(f"SUMO could not insert {vid} at t={t:g} s (left pending): "
+                                  "choose a larger cut_in gap or an empty lane")
+            api.vehicle.setSpeedMode(vid, 0)
+            api.vehicle.setLaneChangeMode(vid, 0)
+            st["pending"] = False
+        if st["added"] and vid in present:
+            if not st.get("speed_set"):  # at speedMode 0 a setSpeed holds until setSpeed -1: once is enough
+                calls.set_speed(vid, c.speed)
+                st["speed_set"] = True
+            if not st["cut"] and t >= c.at - eps:
+                api.vehicle.setLaneChangeMode(vid, c.lane_change_mode)
+                api.vehicle.changeLane(vid, h.lane, 1e6)
+                st["cut"] = True
+            if c.leave_at is not None and not st["left"] and t >= c.leave_at - eps:
+                api.vehicle.changeLane(vid, c.from_lane, 1e6)
+                st["left"] = True
 
 
 def run_variant(sc: Scenario, variant: Variant, work_dir: Path, writer, *, gui: bool = False,
