@@ -188,20 +188,28 @@ class Sensors:
             self._neighbours(self._side, codes, lid, gap)
         if lid != self._last_lid:  # the hosts' leaders change rarely: what their IDs say, once
             pos = np.array(list(map(self.pos.get, lid, repeat(-1))), dtype=np.intp)
-            is_host = pos >= 0
-            # a leader at all, a host, another vehicle; the host's index (0 for others), its code
-            self._leader_ids = (pos != -2, is_host, pos == -1, np.maximum(pos, 0), np.where(is_host, pos, self._no_leader))
+            is_host, is_other = pos >= 0, pos == -1
+            # a leader at all, a host, another vehicle; the host's index (0 for others), its code; whether
+            # any leader is a host; the hosts whose leader is another vehicle
+            self._leader_ids = (pos != -2, is_host, is_other, np.maximum(pos, 0), np.where(is_host, pos, self._no_leader),
+                                bool(np.count_nonzero(is_host)), is_other.nonzero()[0].tolist())
             self._last_lid = lid
-        seen, is_host, is_other, host_at, host_code = self._leader_ids
+        seen, is_host, is_other, host_at, host_code, any_host, other_at = self._leader_ids
         in_range = gap <= self.radar_range
         in_range &= seen
-        gap = np.where(in_range, gap, np.inf)
-        host_leader = in_range & is_host
-        v_leader = np.where(host_leader, v[host_at], np.nan)
-        leader = np.where(host_leader, host_code, self._no_leader)  # codes into self.vids
-        foreign = (in_range & is_other).nonzero()[0]
+        n_in = np.count_nonzero(in_range)
+        if n_in < n:  # (every host sees its leader in range: gap stays as it is)
+            gap = np.where(in_range, gap, np.inf)
+        if any_host:
+            host_leader = in_range & is_host
+            v_leader = np.where(host_leader, v[host_at], np.nan)
+            leader = np.where(host_leader, host_code, self._no_leader)  # codes into self.vids
+        else:  # no host follows a host: filled in below where the leader is in range
+            v_leader = np.full(n, np.nan)
+            leader = np.full(n, self._no_leader, dtype=np.intp)
+        foreign = other_at if n_in == n else (in_range & is_other).nonzero()[0].tolist()
         speed_of: dict[str, float] = {}
-        for i in foreign.tolist():  # leaders that are not hosts (lead, cut-ins, traffic): one read each
+        for i in foreign:  # leaders that are not hosts (lead, cut-ins, traffic): one read each
             vid = lid[i]
             if vid not in speed_of:
                 speed_of[vid] = c.speed(vid)
@@ -213,8 +221,8 @@ class Sensors:
         if others is not None:
             vids = [vid for vid, _ in others]
             roles = [role for _, role in others]
-            if traffic == "leaders" and foreign.size:
-                extra = sorted({lid[i] for i in foreign.tolist()} - set(vids))
+            if traffic == "leaders" and foreign:
+                extra = sorted({lid[i] for i in foreign} - set(vids))
                 extra = [vid for vid in extra if not vid.startswith(("host", "lead", "cut_in")) and vid not in self.id_set]
             elif traffic == "all":
                 extra = [vid for vid in self.api.vehicle.getIDList()
