@@ -15,7 +15,11 @@ step, in this order:
    whose interventions are counted as overrides);
 4. log: on logged steps (log_every), cosim.logrows writes the rows into preallocated
    column buffers and hands them to the writer in chunks.
-Scripted actors (lead, cut-ins) get setSpeed with speedMode 0 too.
+Scripted actors (lead, cut-ins) get setSpeed with speedMode 0 too: the lead every step (its
+profile), a cut-in once, when SUMO has inserted it (its speed is constant, and at speedMode 0 a
+setSpeed holds until setSpeed -1); the cut-ins are looked at only at the steps where one of them
+may act.  SUMO is stepped through `session.calls` (the `_libsumo` functions: libsumo's
+simulationStep wrapper only adds a loop over step listeners, and cosim registers none).
 A host that reaches the end of its route leaves SUMO (its arrived list): from the next step it is
 parked (cosim.sumo.arrivals: not read, not commanded, not logged), and the run ends once every
 host has arrived.

@@ -13,6 +13,12 @@ Per host and step it makes only the calls that are needed (direct getters throug
   (and at the scenario's speed-sign times);
 * the lanes' limits (lane.getMaxSpeed) once per occupied lane and step, not per host.
 
+What does not change from step to step is worked out when it changes, not every step: what the
+hosts' leader IDs say (a host, another vehicle, none) while the same IDs come back, the hosts
+beside another lane while no host changes lanes, and the other vehicles' ID, role, leader,
+edge, lane and limit arrays (read-only, kept per set of values) while the same vehicles come
+back; cosim.logrows reuses its codes for such arrays.
+
 The values are exactly those of the per-host getters they replace (tests/test_bridge.py).
 """
 
