@@ -437,6 +437,7 @@ class CoSimulation:
         report = max(self.n_steps // 100, 1)
         senses = any(not group_kind(b.controller).sumo_model for b in self.blocks)  # cosim drives some host
         radar_v2v = sc.penetration is not None  # a CACC host's V2V partner: its radar leader, if a host
+        no_steps = [(sl, None) for sl in self.slices]  # each group's (slice, HostStep), None until it steps
         cut_wake = -math.inf if cut_state else math.inf
         lead_v = self.lead_v.tolist() if sc.lead else None  # m/s, the lead's speed per step
         sumo_step = calls.step  # simulationStep (without libsumo's step-listener loop: cosim adds none)
@@ -497,7 +498,7 @@ class CoSimulation:
                     for _, g, sl, _ in driven:
                         if human[sl].any():
                             g.plant.set_speed(np.where(human[sl], hv[sl], g.plant.v))
-                steps: list[tuple[slice, HostStep | None]] = [(sl, None) for sl in self.slices]
+                steps: list[tuple[slice, HostStep | None]] = no_steps.copy()
                 for j, g, sl, ids in driven:
                     if radar_v2v and hasattr(g, "set_partners"):  # penetration: V2V with the radar leader if a host
                         g.set_partners(radar_partners(np.asarray(snap.leader)[sl], ids))

@@ -166,6 +166,8 @@ class Sensors:
     def speeds_of(self, vids, present) -> np.ndarray:
         """m/s, the speeds of other vehicles, NaN for those no longer in the network."""
         get = self.c.speed
+        if type(vids) is np.ndarray:  # (a list iterates faster than an object array)
+            vids = vids.tolist()
         return np.array([get(v) if v in present else math.nan for v in vids], dtype=float)
 
     def snapshot(self, t: float, v: np.ndarray, flags, *, refresh_gps: bool,
