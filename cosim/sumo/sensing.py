@@ -153,6 +153,8 @@ class Sensors:
         self._min_gap_of: dict[str, float] = {}
         self._others_named: dict[tuple, tuple] = {}  # (IDs, roles, leaders) -> their (read-only) object arrays
         self._zeros = np.zeros(self.n)
+        self._no_speeds = np.full(self.n, math.nan)  # templates: no leader's speed, no leader's code
+        self._no_leaders = np.full(self.n, self._no_leader, dtype=np.intp)
         self._side: list[int] = []  # the hosts on a lane with a lane beside it (getNeighbors)
         self._last_lid: list[str] | None = None  # the hosts' leader IDs of the last step, and what they say
         self._leader_ids: tuple = ()
@@ -203,8 +205,7 @@ class Sensors:
                                 bool(np.count_nonzero(is_host)), is_other.nonzero()[0].tolist())
             self._last_lid = lid
         seen, is_host, is_other, host_at, host_code, any_host, other_at = self._leader_ids
-        in_range = gap <= self.radar_range
-        in_range &= seen
+        in_range = (gap <= self.radar_range) & seen  # (an in-place &= costs more on a few hosts)
         n_in = np.count_nonzero(in_range)
         if n_in < n:  # (every host sees its leader in range: gap stays as it is)
             gap = np.where(in_range, gap, np.inf)
@@ -213,8 +214,8 @@ class Sensors:
             v_leader = np.where(host_leader, v[host_at], np.nan)
             leader = np.where(host_leader, host_code, self._no_leader)  # codes into self.vids
         else:  # no host follows a host: filled in below where the leader is in range
-            v_leader = np.full(n, np.nan)
-            leader = np.full(n, self._no_leader, dtype=np.intp)
+            v_leader = self._no_speeds.copy()  # (a copy of a template costs less than np.full)
+            leader = self._no_leaders.copy()
         foreign = other_at if n_in == n else (in_range & is_other).nonzero()[0].tolist()
         speed_of: dict[str, float] = {}
         for i in foreign:  # leaders that are not hosts (lead, cut-ins, traffic): one read each
@@ -230,8 +231,10 @@ class Sensors:
             vids = [vid for vid, _ in others]
             roles = [role for _, role in others]
             if traffic == "leaders" and foreign:
-                extra = sorted({lid[i] for i in foreign} - set(vids))
-                extra = [vid for vid in extra if not vid.startswith(("host", "lead", "cut_in")) and vid not in self.id_set]
+                new = {lid[i] for i in foreign}
+                new.difference_update(vids)  # (usually empty: the lead or a cut-in)
+                extra = [vid for vid in sorted(new) if not vid.startswith(("host", "lead", "cut_in"))
+                         and vid not in self.id_set] if new else []
             elif traffic == "all":
                 extra = [vid for vid in self.api.vehicle.getIDList()
                          if not vid.startswith(("host", "lead", "cut_in")) and vid not in self.id_set]
@@ -353,7 +356,7 @@ class Sensors:
                 gap[j] = g + mg
                 leader[j] = lead
                 v_leader[j] = v_hosts[p] if p >= 0 else (speed_of[lead] if lead in speed_of else c.speed(lead))
-        num = np.array((v, x, gap, v_leader), dtype=float).reshape(4, m)
+        num = np.array((v, x, gap, v_leader), dtype=float)  # (4, m), m = 0 included
         # the same few vehicles (and leaders) step after step: their ID, role and leader arrays once
         key = (tuple(vids), tuple(roles), tuple(leader))
         named = self._others_named.get(key)
