@@ -15,7 +15,11 @@ step, in this order:
    whose interventions are counted as overrides);
 4. log: on logged steps (log_every), cosim.logrows writes the rows into preallocated
    column buffers and hands them to the writer in chunks.
-Scripted actors (lead, cut-ins) get setSpeed with speedMode 0 too.
+Scripted actors (lead, cut-ins) get setSpeed with speedMode 0 too: the lead every step (its
+profile), a cut-in once, when SUMO has inserted it (its speed is constant, and at speedMode 0 a
+setSpeed holds until setSpeed -1); the cut-ins are looked at only at the steps where one of them
+may act.  SUMO is stepped through `session.calls` (the `_libsumo` functions: libsumo's
+simulationStep wrapper only adds a loop over step listeners, and cosim registers none).
 A host that reaches the end of its route leaves SUMO (its arrived list): from the next step it is
 parked (cosim.sumo.arrivals: not read, not commanded, not logged), and the run ends once every
 host has arrived.
@@ -23,6 +27,7 @@ host has arrived.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Sequence
@@ -43,7 +48,7 @@ from . import ring_traffic, sumolog
 from .arrivals import Arrivals, DropArrived, LiveFlags, widen
 from .networks import NetworkInfo, network
 from .sensing import Sensors, road_facts
-from .session import SumoSession
+from .session import Calls, SumoSession
 
 __all__ = ["BridgeError", "CoSimulation", "SumoSession", "VariantResult", "run_variant", "sumo_args"]
 
@@ -105,8 +110,9 @@ class _Presence:
     `arrived`: the hosts that reached their route's end in the last step (string order; the bridge
     takes them); `lost`: hosts gone otherwise (an error)."""
 
-    def __init__(self, api, hosts: Sequence[str]):
+    def __init__(self, api, hosts: Sequence[str], calls=None):
         self.api = api
+        self.calls = calls if calls is not None else Calls(api)
         self.hosts = set(hosts)  # the hosts still driving
         self.order = {v: i for i, v in enumerate(hosts)}  # string position (hosts may be demand cars)
         self.ids = set(api.vehicle.getIDList())
@@ -115,8 +121,8 @@ class _Presence:
         self.arrived: list[str] = []
 
     def after_step(self, teleported: bool) -> None:
-        sim = self.api.simulation
-        gone = sim.getArrivedIDList()
+        c = self.calls
+        gone = c.arrived()
         if gone and self.hosts.intersection(gone):
             self.arrived = sorted(self.hosts.intersection(gone), key=self.order.__getitem__)
             self.hosts.difference_update(gone)
@@ -126,7 +132,9 @@ class _Presence:
             self.ids = set(self.api.vehicle.getIDList())
             self.lost = sorted(self.hosts - self.ids, key=self.order.__getitem__)
             return
-        self.ids.update(sim.getDepartedIDList())
+        departed = c.departed()
+        if departed:
+            self.ids.update(departed)
         if gone:
             self.ids.difference_update(gone)
 
@@ -409,7 +417,7 @@ class CoSimulation:
         res.hosts, res.taken_over = list(self.host_ids), list(self.taken_over)
         res.start_m = [round(float(x), 3) for x in getattr(self, "start_m", ())]
         sensors = self.sensors(session)
-        presence = _Presence(api, self.host_ids)
+        presence = _Presence(api, self.host_ids, calls)
         arrivals = Arrivals(n)  # hosts that completed their route: parked, not commanded, not logged
         live = last = None  # the string positions still driving (None: all), the last n-row snapshot
         log = LogRows(DropArrived(writer, self.host_ids, arrivals), variant=self.var.name, host_ids=self.host_ids,
@@ -429,6 +437,10 @@ class CoSimulation:
         report = max(self.n_steps // 100, 1)
         senses = any(not group_kind(b.controller).sumo_model for b in self.blocks)  # cosim drives some host
         radar_v2v = sc.penetration is not None  # a CACC host's V2V partner: its radar leader, if a host
+        no_steps = [(sl, None) for sl in self.slices]  # each group's (slice, HostStep), None until it steps
+        cut_wake = -math.inf if cut_state else math.inf
+        lead_v = self.lead_v.tolist() if sc.lead else None  # m/s, the lead's speed per step
+        sumo_step = calls.step  # simulationStep (without libsumo's step-listener loop: cosim adds none)
         pause = StepGC().__enter__()  # the collector looks at young objects only, every few steps (cosim.stepgc)
         try:
             for k in range(self.n_steps + 1):
@@ -457,7 +469,8 @@ class CoSimulation:
                 logged = k % every == 0
                 tracked = logged or (k + 1) % every == 0  # the next step's jerk needs this step's speeds
                 self.flags.update(t)
-                self._cut_ins(api, t, cut_state, presence.ids)
+                if t >= cut_wake - 1e-9:  # a cut-in has something to do (cut_wake: when it may next)
+                    cut_wake = self._cut_ins(api, calls, t, cut_state, presence.ids)
                 others = [(v, roles[v]) for v in scripted if v in presence.ids] if tracked else None
                 if live is None:
                     snap = sensors.snapshot(t, hv, self.flags, refresh_gps=k in sign_steps, others=others,
@@ -469,8 +482,9 @@ class CoSimulation:
                 last = snap
                 # --- SUMO's backstop may have changed a commanded speed: the plant takes it as its state
                 override = np.abs(hv - commanded) > 1e-6
-                if override.any():
-                    res.overrides += int(override.sum())
+                n_over = np.count_nonzero(override)  # (cheaper than .any() on a few hosts)
+                if n_over:
+                    res.overrides += n_over
                     for _, g, sl, _ in driven:
                         if override[sl].any():
                             g.plant.set_speed(hv[sl])
@@ -484,7 +498,7 @@ class CoSimulation:
                     for _, g, sl, _ in driven:
                         if human[sl].any():
                             g.plant.set_speed(np.where(human[sl], hv[sl], g.plant.v))
-                steps: list[tuple[slice, HostStep | None]] = [(sl, None) for sl in self.slices]
+                steps: list[tuple[slice, HostStep | None]] = no_steps.copy()
                 for j, g, sl, ids in driven:
                     if radar_v2v and hasattr(g, "set_partners"):  # penetration: V2V with the radar leader if a host
                         g.set_partners(radar_partners(np.asarray(snap.leader)[sl], ids))
@@ -503,22 +517,23 @@ class CoSimulation:
                     else:
                         list(map(calls.set_speed, ids, v_next.tolist()))
                         commanded[sl] = v_next
-                if sc.lead and "lead" in presence.ids:
-                    calls.set_speed("lead", float(self.lead_v[k + 1]))
+                if lead_v is not None and "lead" in presence.ids:
+                    calls.set_speed("lead", lead_v[k + 1])
                 if logged:
                     log.record(snap, steps, override, self.takeover.human)
                 motion.track(snap.others)
                 # collisions and teleports of this step happen in simulationStep
-                api.simulationStep()
-                collisions = api.simulation.getCollisions()
-                for c in collisions:
-                    pair = (c.collider, c.victim)
-                    if pair not in active_pairs:
-                        res.collisions.append({"t": round(t + dt, 6), "collider": c.collider, "victim": c.victim,
-                                               "type": c.type, "lane": c.lane, "pos": round(c.pos, 3)})
-                    active_pairs.add(pair)
-                active_pairs &= {(c.collider, c.victim) for c in collisions}
-                teleports = api.simulation.getStartingTeleportNumber()
+                sumo_step()
+                collisions = calls.collisions()
+                if collisions or active_pairs:
+                    for c in collisions:
+                        pair = (c.collider, c.victim)
+                        if pair not in active_pairs:
+                            res.collisions.append({"t": round(t + dt, 6), "collider": c.collider, "victim": c.victim,
+                                                   "type": c.type, "lane": c.lane, "pos": round(c.pos, 3)})
+                        active_pairs.add(pair)
+                    active_pairs &= {(c.collider, c.victim) for c in collisions}
+                teleports = calls.teleports()
                 res.teleports += teleports
                 if teleports:
                     res.teleport_list += [{"t": round(t + dt, 6), "vehicle": v}
@@ -600,36 +615,58 @@ class CoSimulation:
             api.vehicle.setSpeedMode(vid, 65 if self.sc.hosts.backstop else 0)
             api.vehicle.setTau(vid, addl.HOST_TAU)
 
-    def _cut_ins(self, api, t: float, state: list[dict], present: set[str]) -> None:
+    def _cut_ins(self, api, calls, t: float, state: list[dict], present: set[str]) -> float:
+        """The cut-ins' actions due at t; returns the earliest time (s) at which one may act next
+        (before it, a call would do nothing)."""
         h = self.sc.hosts
         eps = 1e-9
         for i, (c, st) in enumerate(zip(self.sc.cut_ins, state)):
-            vid = f"cut_in{i}"
-            if not st["added"] and t >= c.at - c.lead_time - eps:
-                host = self.host_ids[c.host]
-                x_host = self.depart_dist[c.host] + api.vehicle.getDistance(host)
-                v_host = api.vehicle.getSpeed(host)
-                x_front = x_host + c.gap + c.length + (v_host - c.speed) * (c.at - t)
-                self._add(api, vid, addl.CUTIN_TYPE, x_front, c.from_lane, c.speed)
-                st["added"] = True
-                st["pending"] = True
+            if t < st.get("wake", -math.inf) - eps:
                 continue
-            if st.get("pending"):
-                if vid in api.simulation.getPendingVehicles():
-                    raise BridgeError(f"SUMO could not insert {vid} at t={t:g} s (left pending): "
-                                      "choose a larger cut_in gap or an empty lane")
-                api.vehicle.setSpeedMode(vid, 0)
-                api.vehicle.setLaneChangeMode(vid, 0)
-                st["pending"] = False
-            if st["added"] and vid in present:
-                api.vehicle.setSpeed(vid, c.speed)
-                if not st["cut"] and t >= c.at - eps:
-                    api.vehicle.setLaneChangeMode(vid, c.lane_change_mode)
-                    api.vehicle.changeLane(vid, h.lane, 1e6)
-                    st["cut"] = True
-                if c.leave_at is not None and not st["left"] and t >= c.leave_at - eps:
-                    api.vehicle.changeLane(vid, c.from_lane, 1e6)
-                    st["left"] = True
+            self._cut_in(api, calls, t, i, c, st, present, h, eps)
+            if not st["added"]:
+                st["wake"] = c.at - c.lead_time
+            elif st.get("pending") or not st.get("speed_set"):
+                st["wake"] = -math.inf  # the next step
+            elif not st["cut"]:
+                st["wake"] = c.at
+            elif c.leave_at is not None and not st["left"]:
+                st["wake"] = c.leave_at
+            else:
+                st["wake"] = math.inf
+        return min(st["wake"] for st in state)
+
+    def _cut_in(self, api, calls, t: float, i: int, c, st: dict, present: set[str], h, eps: float) -> None:
+        """One cut-in's actions due at t: insertion (c.lead_time before its cut), speedMode and lane-change
+        mode once SUMO has inserted it, its speed (once: it holds), the cut, the change back."""
+        vid = f"cut_in{i}"
+        if not st["added"] and t >= c.at - c.lead_time - eps:
+            host = self.host_ids[c.host]
+            x_host = self.depart_dist[c.host] + api.vehicle.getDistance(host)
+            v_host = api.vehicle.getSpeed(host)
+            x_front = x_host + c.gap + c.length + (v_host - c.speed) * (c.at - t)
+            self._add(api, vid, addl.CUTIN_TYPE, x_front, c.from_lane, c.speed)
+            st["added"] = True
+            st["pending"] = True
+            return
+        if st.get("pending"):
+            if vid in api.simulation.getPendingVehicles():
+                raise BridgeError(f"SUMO could not insert {vid} at t={t:g} s (left pending): "
+                                  "choose a larger cut_in gap or an empty lane")
+            api.vehicle.setSpeedMode(vid, 0)
+            api.vehicle.setLaneChangeMode(vid, 0)
+            st["pending"] = False
+        if st["added"] and vid in present:
+            if not st.get("speed_set"):  # at speedMode 0 a setSpeed holds until setSpeed -1: once is enough
+                calls.set_speed(vid, c.speed)
+                st["speed_set"] = True
+            if not st["cut"] and t >= c.at - eps:
+                api.vehicle.setLaneChangeMode(vid, c.lane_change_mode)
+                api.vehicle.changeLane(vid, h.lane, 1e6)
+                st["cut"] = True
+            if c.leave_at is not None and not st["left"] and t >= c.leave_at - eps:
+                api.vehicle.changeLane(vid, c.from_lane, 1e6)
+                st["left"] = True
 
 
 def run_variant(sc: Scenario, variant: Variant, work_dir: Path, writer, *, gui: bool = False,

@@ -13,6 +13,12 @@ Per host and step it makes only the calls that are needed (direct getters throug
   (and at the scenario's speed-sign times);
 * the lanes' limits (lane.getMaxSpeed) once per occupied lane and step, not per host.
 
+What does not change from step to step is worked out when it changes, not every step: what the
+hosts' leader IDs say (a host, another vehicle, none) while the same IDs come back, the hosts
+beside another lane while no host changes lanes, and the other vehicles' ID, role, leader,
+edge, lane and limit arrays (read-only, kept per set of values) while the same vehicles come
+back; cosim.logrows reuses its codes for such arrays.
+
 The values are exactly those of the per-host getters they replace (tests/test_bridge.py).
 """
 
@@ -69,6 +75,7 @@ class LaneTable(dict):
         self.side = np.empty(0, dtype=bool)  # a lane on either side
         self.limit = np.empty(0)
         self.ids: list[str] = []
+        self.modes: list[tuple[int, ...]] = []  # per row, the getNeighbors modes of the lanes beside it
 
     def __missing__(self, lane: str) -> int:
         c = self.calls
@@ -85,6 +92,7 @@ class LaneTable(dict):
         self._index.append(index)
         self._left.append(index < lanes - 1 or (self.facts.opposite and index >= 0))
         self._right.append(index > 0)
+        self.modes.append((2,) * self._left[-1] + (3,) * self._right[-1])  # getNeighbors modes: left-, right-ahead
         self._limit.append(limit)
         self.edge = np.array(self._edge, dtype=object)
         self.edge_code = np.array([self.edges[e] for e in self._edge], dtype=np.int32)  # into edges.words
@@ -143,8 +151,14 @@ class Sensors:
         self._lane_codes = np.empty(0, dtype=np.intp)
         self._lane_view: tuple | None = None
         self._min_gap_of: dict[str, float] = {}
-        self._others_named: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}  # (IDs, roles) -> their object arrays
+        self._others_named: dict[tuple, tuple] = {}  # (IDs, roles, leaders) -> their (read-only) object arrays
         self._zeros = np.zeros(self.n)
+        self._no_speeds = np.full(self.n, math.nan)  # templates: no leader's speed, no leader's code
+        self._no_leaders = np.full(self.n, self._no_leader, dtype=np.intp)
+        self._side: list[int] = []  # the hosts on a lane with a lane beside it (getNeighbors)
+        self._last_lid: list[str] | None = None  # the hosts' leader IDs of the last step, and what they say
+        self._leader_ids: tuple = ()
+        self._others_lanes: dict[tuple, tuple] = {}  # the others' lane rows -> their (edge, lane, v_limit)
 
     # ------------------------------------------------------------------ reads
     def speeds(self) -> np.ndarray:
@@ -154,6 +168,8 @@ class Sensors:
     def speeds_of(self, vids, present) -> np.ndarray:
         """m/s, the speeds of other vehicles, NaN for those no longer in the network."""
         get = self.c.speed
+        if type(vids) is np.ndarray:  # (a list iterates faster than an object array)
+            vids = vids.tolist()
         return np.array([get(v) if v in present else math.nan for v in vids], dtype=float)
 
     def snapshot(self, t: float, v: np.ndarray, flags, *, refresh_gps: bool,
@@ -172,25 +188,37 @@ class Sensors:
             codes = self.lanes.codes(lane_ids)
             codes.flags.writeable = False
             self._last_lanes, self._lane_codes = lane_ids, codes
+            self._side = self.lanes.side[codes].nonzero()[0].tolist()  # the hosts with a lane beside theirs
 
         # --- radar: getLeader's gap excludes the host's minGap; add it back for the true bumper gap
         lid, raw_gap = zip(*radar) if n else ((), ())
         lid = list(lid)
-        gap = np.fromiter(raw_gap, dtype=float, count=n) + self.min_gap
-        if self.neighbor_radar:
-            lanes = self.lanes
-            side = lanes.side[codes].nonzero()[0]
-            if side.size:
-                self._neighbours(side, codes, lid, gap)
-        pos = np.fromiter(map(self.pos.get, lid, repeat(-1)), dtype=np.intp, count=n)
-        in_range = (pos != -2) & (gap <= self.radar_range)
-        gap = np.where(in_range, gap, np.inf)
-        host_leader = in_range & (pos >= 0)
-        v_leader = np.where(host_leader, v[np.maximum(pos, 0)], np.nan)
-        leader = np.where(host_leader, pos, self._no_leader)  # codes into self.vids
-        foreign = (in_range & (pos == -1)).nonzero()[0]
+        gap = np.array(raw_gap, dtype=float) + self.min_gap
+        if self.neighbor_radar and self._side:
+            self._neighbours(self._side, codes, lid, gap)
+        if lid != self._last_lid:  # the hosts' leaders change rarely: what their IDs say, once
+            pos = np.array(list(map(self.pos.get, lid, repeat(-1))), dtype=np.intp)
+            is_host, is_other = pos >= 0, pos == -1
+            # a leader at all, a host, another vehicle; the host's index (0 for others), its code; whether
+            # any leader is a host; the hosts whose leader is another vehicle
+            self._leader_ids = (pos != -2, is_host, is_other, np.maximum(pos, 0), np.where(is_host, pos, self._no_leader),
+                                bool(np.count_nonzero(is_host)), is_other.nonzero()[0].tolist())
+            self._last_lid = lid
+        seen, is_host, is_other, host_at, host_code, any_host, other_at = self._leader_ids
+        in_range = (gap <= self.radar_range) & seen  # (an in-place &= costs more on a few hosts)
+        n_in = np.count_nonzero(in_range)
+        if n_in < n:  # (every host sees its leader in range: gap stays as it is)
+            gap = np.where(in_range, gap, np.inf)
+        if any_host:
+            host_leader = in_range & is_host
+            v_leader = np.where(host_leader, v[host_at], np.nan)
+            leader = np.where(host_leader, host_code, self._no_leader)  # codes into self.vids
+        else:  # no host follows a host: filled in below where the leader is in range
+            v_leader = self._no_speeds.copy()  # (a copy of a template costs less than np.full)
+            leader = self._no_leaders.copy()
+        foreign = other_at if n_in == n else (in_range & is_other).nonzero()[0].tolist()
         speed_of: dict[str, float] = {}
-        for i in foreign.tolist():  # leaders that are not hosts (lead, cut-ins, traffic): one read each
+        for i in foreign:  # leaders that are not hosts (lead, cut-ins, traffic): one read each
             vid = lid[i]
             if vid not in speed_of:
                 speed_of[vid] = c.speed(vid)
@@ -202,9 +230,11 @@ class Sensors:
         if others is not None:
             vids = [vid for vid, _ in others]
             roles = [role for _, role in others]
-            if traffic == "leaders" and foreign.size:
-                extra = sorted({lid[i] for i in foreign.tolist()} - set(vids))
-                extra = [vid for vid in extra if not vid.startswith(("host", "lead", "cut_in")) and vid not in self.id_set]
+            if traffic == "leaders" and foreign:
+                new = {lid[i] for i in foreign}
+                new.difference_update(vids)  # (usually empty: the lead or a cut-in)
+                extra = [vid for vid in sorted(new) if not vid.startswith(("host", "lead", "cut_in"))
+                         and vid not in self.id_set] if new else []
             elif traffic == "all":
                 extra = [vid for vid in self.api.vehicle.getIDList()
                          if not vid.startswith(("host", "lead", "cut_in")) and vid not in self.id_set]
@@ -244,28 +274,36 @@ class Sensors:
                         x=x, edge=edge, lane=lane)
         if other is not None:
             o, o_rows = other
-            o_codes = np.array(o_rows, dtype=np.intp)
-            o.edge = lanes.edge[o_codes]
-            o.lane = lanes.index[o_codes]
-            o.v_limit = lanes.limit[o_codes]
+            key = tuple(o_rows)
+            cols = self._others_lanes.get(key)  # the same few lanes step after step: read-only arrays, once
+            if cols is None or self.dynamic_limits:
+                o_codes = np.array(o_rows, dtype=np.intp)
+                cols = (lanes.edge[o_codes], lanes.index[o_codes], lanes.limit[o_codes])
+                if not self.dynamic_limits:  # a lane's limit never changes: keep them
+                    if len(self._others_lanes) > 64:
+                        self._others_lanes.clear()
+                    for a in cols:
+                        a.flags.writeable = False
+                    self._others_lanes[key] = cols
+            o.edge, o.lane, o.v_limit = cols
             snap.others = o
         return snap
 
-    def _neighbours(self, side: np.ndarray, codes: np.ndarray, lid: list, gap: np.ndarray) -> None:
+    def _neighbours(self, side: list[int], codes: np.ndarray, lid: list, gap: np.ndarray) -> None:
         """A car in the next lane whose body already overlaps the host's lane is seen by the radar too."""
-        nb, lanes = self.c.neighbors, self.lanes
-        for i in side.tolist():
-            vid, mg, r = self.ids[i], self.min_gap[i], codes[i]
+        nb, modes, ids, min_gap = self.c.neighbors, self.lanes.modes, self.ids, self.min_gap
+        for i in side:
+            vid = ids[i]
             best_id, best = (lid[i], gap[i]) if lid[i] else ("", math.inf)
-            for mode, ok in ((2, lanes.left[r]), (3, lanes.right[r])):  # left-ahead, right-ahead
-                if not ok:
-                    continue
+            found = False
+            for mode in modes[codes[i]]:  # 2: left-ahead, 3: right-ahead, where there is such a lane
                 for nid, dist in nb(vid, mode):
-                    g = dist + mg
+                    g = dist + min_gap[i]
                     if g < best and self._entering(nid, mode):
-                        best_id, best = nid, g
-            lid[i] = best_id
-            gap[i] = best
+                        best_id, best, found = nid, g, True
+            if found or not lid[i]:
+                lid[i] = best_id
+                gap[i] = best
 
     def _entering(self, nid: str, mode: int) -> bool:
         """A neighbour whose body already overlaps the host's lane (it is changing into it)."""
@@ -302,12 +340,12 @@ class Sensors:
         """Others (edge, lane and limit filled in by the caller) and their lane rows."""
         c, lanes, pos = self.c, self.lanes, self.pos
         m = len(vids)
-        num = np.empty((4, m))  # v, x, gap, v_leader
-        num.fill(math.nan)
+        nan = math.nan
+        v, x, gap, v_leader = [nan] * m, [nan] * m, [nan] * m, [nan] * m
         leader, rows = [""] * m, [0] * m
         for j, vid in enumerate(vids):
-            num[0, j] = speed_of[vid] if vid in speed_of else c.speed(vid)
-            num[1, j] = c.distance(vid)
+            v[j] = speed_of[vid] if vid in speed_of else c.speed(vid)
+            x[j] = c.distance(vid)
             rows[j] = lanes[c.lane_id(vid)]
             lead, g = c.leader(vid, self.other_range)
             if lead:
@@ -315,19 +353,22 @@ class Sensors:
                 if mg is None:
                     mg = self._min_gap_of[vid] = self.api.vehicle.getMinGap(vid)
                 p = pos.get(lead, -1)
-                num[2, j] = g + mg
+                gap[j] = g + mg
                 leader[j] = lead
-                num[3, j] = v_hosts[p] if p >= 0 else (speed_of[lead] if lead in speed_of else c.speed(lead))
-        key = (tuple(vids), tuple(roles))  # the same few vehicles step after step: their ID and role arrays once
+                v_leader[j] = v_hosts[p] if p >= 0 else (speed_of[lead] if lead in speed_of else c.speed(lead))
+        num = np.array((v, x, gap, v_leader), dtype=float)  # (4, m), m = 0 included
+        # the same few vehicles (and leaders) step after step: their ID, role and leader arrays once
+        key = (tuple(vids), tuple(roles), tuple(leader))
         named = self._others_named.get(key)
         if named is None:
             if len(self._others_named) > 64:
                 self._others_named.clear()
-            named = self._others_named[key] = (np.array(vids, dtype=object), np.array(roles, dtype=object))
+            named = self._others_named[key] = (np.array(vids, dtype=object), np.array(roles, dtype=object),
+                                               np.array(leader, dtype=object))
             for a in named:
                 a.flags.writeable = False
         o = Others(vehicle=named[0], role=named[1], v=num[0], x=num[1], edge=None, lane=None, gap=num[2],
-                   leader=np.array(leader, dtype=object), v_leader=num[3], v_limit=None)
+                   leader=named[2], v_leader=num[3], v_limit=None)
         return o, rows
 
 
