@@ -18,13 +18,16 @@ The "fuzz" profile is the wide random search (fresh randomness, many examples, t
 local example database so that a found failure is replayed first next time).  It is
 what ``python -m cosim.fuzz`` uses; ``pytest --hypothesis-profile=fuzz`` or
 ``HYPOTHESIS_PROFILE=fuzz`` runs the suite's property tests with it.
+
+The "mutation" profile is "ci" without shrinking (``HYPOTHESIS_PROFILE=mutation``, set by the
+mutation run's command in docs/testing.md): the same examples, and a failure ends the test at once.
 """
 
 from __future__ import annotations
 
 import os
 
-from hypothesis import HealthCheck, settings
+from hypothesis import HealthCheck, Phase, settings
 
 settings.register_profile(
     "ci",
@@ -41,6 +44,16 @@ settings.register_profile(
     max_examples=1000,
     print_blob=True,
     suppress_health_check=[HealthCheck.too_slow],
+)
+# The mutation run (docs/testing.md): the "ci" draws, without shrinking a failure.  A mutant is
+# decided by whether a test fails, not by the smallest example that fails; shrinking a failure of
+# a closed-loop property test took up to 40 CPU-s per mutant, three quarters of the first hour of
+# a mutation run (every such mutant then hit mutmut's CPU limit and counted as a timeout).
+settings.register_profile(
+    "mutation",
+    parent=settings.get_profile("ci"),
+    phases=(Phase.explicit, Phase.reuse, Phase.generate),
+    report_multiple_bugs=False,
 )
 # `pytest --hypothesis-profile NAME` (the hypothesis pytest plugin) loads a profile after
 # this; without it the environment variable, then "ci", decides.
