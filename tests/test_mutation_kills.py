@@ -1222,3 +1222,100 @@ def test_excerpt_quotes_a_long_value_in_exactly_excerpt_characters():
     got = _excerpt(long)
     assert len(got) == EXCERPT and got == repr(long)[:EXCERPT - 3] + "..."
     assert _excerpt(None) == "None" and _excerpt(1.5) == "1.5"
+
+
+def _curved_map_car(uniform: bool, lag: bool):
+    """The paper car with an engine map that is not linear in throttle (torque ~ throttle^1.7 between
+    the motoring and the full-load curve, 6 unevenly spaced throttle points) on a uniform or an uneven
+    speed grid from half the idle speed: the shipped maps are linear in throttle, where an
+    interpolation in the wrong throttle interval gives the same torque, uniform in speed, where the
+    uneven grid's path never runs, and start at 0 rad/s."""
+    import dataclasses
+
+    from cosim.vehicle.engine import EngineMap
+
+    car = vp.paper_car()
+    e = car.engine
+    w0 = 0.5 * e.idle_speed  # a grid that does not start at 0 rad/s (the shipped ones do)
+    w = np.linspace(w0, e.speed[-1], 41) if uniform else w0 + (e.speed[-1] - w0) * np.linspace(0, 1, 41) ** 1.3
+    th = np.array([0.0, 0.1, 0.25, 0.5, 0.8, 1.0])
+    lo, hi = e.torque_at(np.zeros(w.size), w), e.torque_at(np.ones(w.size), w)
+    tq = lo[None, :] + (hi - lo)[None, :] * th[:, None] ** 1.7
+    m = EngineMap(th, w, tq, e.idle_speed, e.max_speed, "test: curved in throttle")
+    assert (m._dspeed > 0.0) == uniform
+    out = dataclasses.replace(car, engine=m)
+    return out if lag else vp.without_engine_lag(out)
+
+
+@pytest.mark.skipif(not __import__("cosim.vehicle.jit", fromlist=["NUMBA_AVAILABLE"]).NUMBA_AVAILABLE,
+                    reason="numba not importable: no kernel to compare with")
+@pytest.mark.parametrize("uniform", [True, False], ids=["uniform-speeds", "uneven-speeds"])
+@pytest.mark.parametrize("lag", [True, False], ids=["engine-lag", "instant-torque"])
+def test_numpy_plant_equals_the_kernel_on_a_map_curved_in_throttle(uniform, lag):
+    # DrivelinePlant.advance (the numpy reference) against kernels.driveline_advance on every throttle
+    # interval of a map that is not linear in throttle, both speed-grid paths
+    from test_kernels import assert_same
+
+    from cosim.vehicle import kernels
+    from cosim.vehicle.driveline import DrivelinePlant
+
+    car = _curved_map_car(uniform, lag)
+    th = np.concatenate([np.linspace(-0.05, 1.05, 23), [0.1, 0.25, 0.5, 0.8]])  # every interval and every point
+    n = th.size
+    rng = np.random.default_rng(3)
+    v = rng.uniform(0.5, 45.0, n)
+    gear = rng.integers(0, car.gearbox.n_gears, n)
+    plants = []
+    for _ in range(2):
+        p = DrivelinePlant(car, v.copy(), dt=0.01)
+        p.gear, p.time_in_gear = gear.copy(), np.full(n, 2.0)
+        if lag:
+            p.engine_torque = rng.uniform(-20.0, 150.0, n) if not plants else plants[0].engine_torque.copy()
+        p._refresh(np.zeros(n), np.zeros(n))
+        plants.append(p)
+    ref, cmp = plants
+    cmd, grade = np.zeros(n), np.zeros(n)
+    ref.advance(th, cmd, grade, 0.1)
+    eth, ew, etq, R = kernels.engine_arrays(car)
+    kernels.driveline_advance(kernels.vehicle_record(car, 0.01), eth, ew, etq, R, cmp.v, cmp.brake, cmp.gear,
+                              cmp.time_in_gear, cmp.engine_speed, cmp.engine_torque, cmp.flat, th, cmd, grade, 10, 0.1)
+    for name in ("v", "brake", "gear", "time_in_gear", "engine_speed", "engine_torque"):
+        assert_same(name, getattr(cmp, name), getattr(ref, name))
+    assert np.ptp(ref.v - v) > 0.1  # m/s in 0.1 s: the throttles act (so that the comparison means something)
+
+
+@pytest.mark.skipif(not __import__("cosim.vehicle.jit", fromlist=["NUMBA_AVAILABLE"]).NUMBA_AVAILABLE,
+                    reason="numba not importable: no kernel to compare with")
+@pytest.mark.parametrize("gears", [None, 2, 1], ids=["paper-gearbox", "two-gears", "one-gear"])
+def test_shift_schedule_numpy_equals_the_kernel_at_its_thresholds(gears):
+    # driveline.select_gear (numpy) against kernels.next_gear (per host) with the wheel speed exactly at,
+    # just below and just above the up- and downshift speeds, the dwell exactly at, below and above
+    # min_dwell, flat tyres (a smaller rolling radius) and every gear
+    import dataclasses
+    import itertools
+
+    from cosim.vehicle import kernels
+    from cosim.vehicle.driveline import select_gear
+
+    car = vp.paper_car()
+    if gears is not None:
+        gb = car.gearbox
+        car = dataclasses.replace(car, gearbox=dataclasses.replace(gb, ratios=gb.ratios[:gears]))
+    gb = car.gearbox
+    rec = kernels.vehicle_record(car, 0.01)
+    P = rec[0]  # the kernels' parameter record (a numba Record in compiled code)
+    R = kernels.engine_arrays(car)[3]
+    rows = []
+    for gear, th, flat, dwell, which, dv in itertools.product(
+            range(gb.n_gears), (0.0, 0.35, 1.0), (False, True), (gb.min_dwell - 0.1, gb.min_dwell, gb.min_dwell + 0.1),
+            ("up", "down"), (-1e-3, 0.0, 1e-3)):
+        w = float(gb.upshift_at(th) if which == "up" else gb.downshift_at(th))
+        r = float(rec["r_flat"][0] if flat else rec["r"][0])
+        rows.append((w * (R[gear] * r) + dv, th, gear, dwell, flat))
+    v, th, gear, dwell, flat = (np.array(c) for c in zip(*rows))
+    gear, flat = gear.astype(np.int64), flat.astype(bool)
+    got = select_gear(v, th, gear, dwell, car, flat)
+    want = np.array([kernels.next_gear(P, R, v[k], th[k], gear[k], dwell[k], flat[k]) for k in range(v.size)])
+    np.testing.assert_array_equal(got, want)
+    if gb.n_gears > 1:
+        assert (got > gear).any() and (got < gear).any() and (got == gear).any()  # shifts up, down, and holds
