@@ -1224,7 +1224,7 @@ def test_excerpt_quotes_a_long_value_in_exactly_excerpt_characters():
     assert _excerpt(None) == "None" and _excerpt(1.5) == "1.5"
 
 
-def _curved_map_car(uniform: bool, lag: bool):
+def _curved_map_car(uniform: bool, lag: bool, start: float = 0.5):
     """The paper car with an engine map that is not linear in throttle (torque ~ throttle^1.7 between
     the motoring and the full-load curve, 6 unevenly spaced throttle points) on a uniform or an uneven
     speed grid from half the idle speed: the shipped maps are linear in throttle, where an
@@ -1236,7 +1236,7 @@ def _curved_map_car(uniform: bool, lag: bool):
 
     car = vp.paper_car()
     e = car.engine
-    w0 = 0.5 * e.idle_speed  # a grid that does not start at 0 rad/s (the shipped ones do)
+    w0 = start * e.idle_speed  # a grid that does not start at 0 rad/s (the shipped ones do), or starts above idle
     w = np.linspace(w0, e.speed[-1], 41) if uniform else w0 + (e.speed[-1] - w0) * np.linspace(0, 1, 41) ** 1.3
     th = np.array([0.0, 0.1, 0.25, 0.5, 0.8, 1.0])
     lo, hi = e.torque_at(np.zeros(w.size), w), e.torque_at(np.ones(w.size), w)
@@ -1249,9 +1249,10 @@ def _curved_map_car(uniform: bool, lag: bool):
 
 @pytest.mark.skipif(not __import__("cosim.vehicle.jit", fromlist=["NUMBA_AVAILABLE"]).NUMBA_AVAILABLE,
                     reason="numba not importable: no kernel to compare with")
-@pytest.mark.parametrize("uniform", [True, False], ids=["uniform-speeds", "uneven-speeds"])
+@pytest.mark.parametrize("uniform,start", [(True, 0.5), (False, 0.5), (False, 1.5)],
+                         ids=["uniform-speeds", "uneven-speeds", "uneven-from-above-idle"])
 @pytest.mark.parametrize("lag", [True, False], ids=["engine-lag", "instant-torque"])
-def test_numpy_plant_equals_the_kernel_on_a_map_curved_in_throttle(uniform, lag):
+def test_numpy_plant_equals_the_kernel_on_a_map_curved_in_throttle(uniform, start, lag):
     # DrivelinePlant.advance (the numpy reference) against kernels.driveline_advance on every throttle
     # interval of a map that is not linear in throttle, both speed-grid paths
     from test_kernels import assert_same
@@ -1259,18 +1260,29 @@ def test_numpy_plant_equals_the_kernel_on_a_map_curved_in_throttle(uniform, lag)
     from cosim.vehicle import kernels
     from cosim.vehicle.driveline import DrivelinePlant
 
-    car = _curved_map_car(uniform, lag)
+    car = _curved_map_car(uniform, lag, start)
     th = np.concatenate([np.linspace(-0.05, 1.05, 23), [0.1, 0.25, 0.5, 0.8]])  # every interval and every point
-    n = th.size
     rng = np.random.default_rng(3)
-    v = rng.uniform(0.5, 45.0, n)
-    gear = rng.integers(0, car.gearbox.n_gears, n)
+    v = rng.uniform(0.5, 45.0, th.size)
+    gear = rng.integers(0, car.gearbox.n_gears, th.size)
+    te0 = rng.uniform(-20.0, 150.0, th.size)
+    # and hosts that must shift down (slow in top gear, the dwell over) with an engine torque of 0.5 N*m
+    # (the downshift scales a positive torque by the ratio step)
+    th, v = np.concatenate([th, [0.0, 0.2]]), np.concatenate([v, [3.0, 4.0]])
+    gear, te0 = np.concatenate([gear, [car.gearbox.n_gears - 1] * 2]), np.concatenate([te0, [0.5, 0.5]])
+    # and flat hosts 0.7 % below the upshift speed on the nominal radius, above it on the flat one (2 % smaller)
+    gb, r = car.gearbox, car.wheel_radius
+    up = [0.993 * float(gb.upshift_at(0.3)) * r / float(gb.ratios[g] * gb.final_drive) for g in (0, 1, 2)]
+    th, v = np.concatenate([th, [0.3] * 3]), np.concatenate([v, up])
+    gear, te0 = np.concatenate([gear, [0, 1, 2]]), np.concatenate([te0, [60.0] * 3])
+    n = th.size
+    flat = (np.arange(n) % 2 == 1) | (np.arange(n) >= n - 3)  # a flat tyre's smaller radius: other shifts
     plants = []
     for _ in range(2):
         p = DrivelinePlant(car, v.copy(), dt=0.01)
-        p.gear, p.time_in_gear = gear.copy(), np.full(n, 2.0)
+        p.gear, p.time_in_gear, p.flat = gear.copy(), np.full(n, 2.0), flat.copy()
         if lag:
-            p.engine_torque = rng.uniform(-20.0, 150.0, n) if not plants else plants[0].engine_torque.copy()
+            p.engine_torque = te0.copy()
         p._refresh(np.zeros(n), np.zeros(n))
         plants.append(p)
     ref, cmp = plants
