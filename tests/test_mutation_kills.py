@@ -1331,3 +1331,33 @@ def test_shift_schedule_numpy_equals_the_kernel_at_its_thresholds(gears):
     np.testing.assert_array_equal(got, want)
     if gb.n_gears > 1:
         assert (got > gear).any() and (got < gear).any() and (got == gear).any()  # shifts up, down, and holds
+
+
+@pytest.mark.skipif(not __import__("cosim.vehicle.jit", fromlist=["NUMBA_AVAILABLE"]).NUMBA_AVAILABLE,
+                    reason="numba not importable: no kernel to compare with")
+def test_inverse_map_equals_the_kernel_on_flat_and_fine_throttle_steps():
+    # EngineMap.throttle_for (numpy) against kernels.throttle_for (per point) on a map whose torque does not
+    # rise between two throttle nodes (span 0: the inverse takes the lower node) and rises by only 0.5 N*m
+    # between two others; demands on every node, inside every interval, below the motoring and above the
+    # full-load curve; no floating-point warning (the zero spans are guarded)
+    import warnings
+
+    from cosim.vehicle import kernels
+    from cosim.vehicle.engine import EngineMap
+
+    e = vp.paper_car().engine
+    w = e.speed
+    drag, full = e.torque_at(np.zeros(w.size), w), e.torque_at(np.ones(w.size), w)
+    tiny = np.minimum(0.5, 0.5 * (full - drag))  # N*m (less where the curves meet, so that no row falls)
+    rows = [drag, drag + tiny, drag + tiny, drag + tiny + 0.4 * (full - drag - tiny), full]
+    m = EngineMap(np.array([0.0, 0.2, 0.4, 0.6, 1.0]), w, np.array(rows), e.idle_speed, e.max_speed, "test: flat step")
+    speeds = np.linspace(w[0], w[-1], 37)
+    col = m.column(speeds)
+    demands = np.concatenate([col, 0.5 * (col[:, 1:] + col[:, :-1]), col[:, :1] - 1.0, col[:, -1:] + 1.0], axis=1)
+    tq, sp = demands.ravel(), np.repeat(speeds, demands.shape[1])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        got = m.throttle_for(tq, sp)
+    want = np.array([kernels.throttle_for(m.throttle, m.speed, m.torque, m._dspeed, t, s) for t, s in zip(tq, sp)])
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+    assert np.all(np.isfinite(got)) and set(np.round(got, 12).tolist()) >= {0.0, 0.2, 1.0}
