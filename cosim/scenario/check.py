@@ -10,8 +10,12 @@ against the road network, here:
   from hosts.depart_pos, end on the main route; the lead does not reach the end of the route
   before the run ends;
 * the hosts' lane exists on every edge a vehicle is inserted on; a cut-in's lane exists;
-* sumo.extra_args: known options, none that cosim sets itself, and a dry start of SUMO
-  (cosim.scenario.sumo_options);
+* the hosts' initial gaps (hosts.gap, lead.gap) are ones SUMO can insert at (:func:`insertion_gap`);
+* sumo.closed_lanes name lanes of the network;
+* traffic.route_files are XML route files whose edges are edges of the network;
+* every path cosim reads or hands to SUMO (the scenario file, the route files) encodes as UTF-8;
+* sumo.extra_args: known options, none that cosim sets itself, output files in writable folders,
+  and a dry start of SUMO (cosim.scenario.sumo_options);
 
 and the warnings that need the network (a set speed more than 50% above the road's limit;
 no lead and a route that the hosts would leave at their set speed).  All are cheap: the
@@ -26,9 +30,11 @@ import bisect
 import dataclasses
 import functools
 import math
+import os
 from pathlib import Path
 
 from ..profiles import LeadProfile, Piecewise
+from ..sumo import additional as addl
 from ..sumo.networks import NetworkError, NetworkInfo, network
 from ..sumo.ring_traffic import network_size
 from ..vehicle.params import preset
@@ -57,12 +63,18 @@ def check_scenario(sc: Scenario, path: str | Path, *, dry_start: bool = True) ->
     `path`); returns it with its warnings complete.  `cosim validate`, `cosim run` and every run of
     a sweep go through here."""
     val = Validator(Path(path))
+    utf8_problem = path_problem(path)
+    if utf8_problem:
+        raise ScenarioError(path, "", utf8_problem)
     net = network_of(sc, val)
     _check_signs(sc, net, val)
     road = _Road.read(net)
     if sc.ring is None:  # the ring places its cars itself (checked in cosim.scenario.model)
         _check_insertion(sc, net, road, val)
         _check_lanes(sc, net, road, val)
+        _check_gaps(sc, val)
+    _check_closed_lanes(sc, road, val)
+    _check_route_files(sc, road, val)
     _warn_set_speeds(sc, net, val)
     if dry_start:
         check_extra_args(sc.sumo.extra_args, net.net_file, path)
@@ -87,6 +99,7 @@ class _Road:
     ends: tuple[float, ...]  # m, route distance at the end of each edge (no junction lengths)
     lanes: tuple[int, ...]
     all_edges: frozenset[str]
+    lane_counts: tuple[tuple[str, int], ...] = ()  # every edge of the network: (ID, number of lanes)
 
     @classmethod
     def read(cls, net: NetworkInfo) -> _Road:
@@ -104,7 +117,8 @@ class _Road:
             acc += length
             ends.append(acc)
         return cls(main_route, lengths, tuple(ends), tuple(n.getEdge(e).getLaneNumber() for e in main_route),
-                   frozenset(e.getID() for e in n.getEdges()))
+                   frozenset(e.getID() for e in n.getEdges()),
+                   tuple((e.getID(), e.getLaneNumber()) for e in n.getEdges()))
 
     @property
     def length(self) -> float:
@@ -215,6 +229,135 @@ def _check_lanes(sc: Scenario, net: NetworkInfo, road: _Road, val: Validator) ->
             what = "" if given else " (the default: hosts.lane + 1)"
             val.fail(f"cut_in[{i}].from_lane", f"lane {c.from_lane}{what} does not exist: the main route of "
                                                f"{sc.network} has at most {widest} lanes (0-{widest - 1})")
+
+
+def path_problem(path: str | Path) -> str | None:
+    """Why `path` (absolute, as cosim will use it) cannot be written or handed to SUMO or pyarrow, or
+    None: it must encode as UTF-8 (a name of bytes that are not UTF-8 reaches Python as surrogates;
+    pyarrow's ParquetWriter and the text writers refuse it, after the whole run)."""
+    try:
+        str(Path(os.path.abspath(path))).encode("utf-8")
+    except UnicodeEncodeError:
+        return "the path is not UTF-8 (rename the file or folder; cosim and SUMO write UTF-8 paths only)"
+    return None
+
+
+def insertion_gap(follower: addl.HostType | None, v: float, v_leader: float, leader_decel: float) -> float:
+    """m, the smallest gap (front to the leader's back) at which SUMO inserts a host of the vType
+    `follower` (None: a cosim-driven host) at speed `v` behind a leader at `v_leader`: SUMO's
+    insertion check (MSLane::isInsertionSuccess) refuses a departSpeed above the car-following
+    model's safe speed for gap - minGap, which is the speed at which minGap plus the secure gap
+    (MSCFModel::getSecureGap: v tau + v^2 / 2 b - v_leader^2 / 2 b_leader, ballistic) fits.  The
+    vTypes are cosim's (cosim/sumo/additional.py): a cosim-driven host has minGap 2.5 m
+    (HOST_MIN_GAP, SUMO's default), tau HOST_TAU = 0.1 s and decel 4.9 m/s^2; a SUMO-driven block
+    its model's minGap and tau (params.time_headway) and decel -params.a_min.  Measured with the
+    wheel's SUMO: two cosim-driven hosts at 10 m/s are refused at 3.5 m and inserted at 3.6 m
+    (2.5 + 10 x 0.1 = 3.5).  With step_method = "euler" SUMO's brake gaps are discretised; the
+    formula is then a lower bound."""
+    if follower is None or not follower.car_follow_model:
+        min_gap, tau, decel = addl.HOST_MIN_GAP, addl.HOST_TAU, addl._COMMON["decel"]
+    else:
+        attrs = addl.vtype_attrs(follower)
+        min_gap, tau, decel = float(attrs["minGap"]), float(attrs["tau"]), float(attrs["decel"])
+    secure = v * tau + v * v / (2 * decel) - v_leader * v_leader / (2 * leader_decel)
+    return min_gap + max(secure, 0.0)
+
+
+def _check_gaps(sc: Scenario, val: Validator) -> None:
+    """The string's and the lead's initial gaps are ones SUMO inserts at (:func:`insertion_gap`);
+    a gap below is refused (SUMO would leave the host pending: "SUMO could not insert host1")."""
+    h = sc.hosts
+    if sc.penetration is not None or h.placement == "take_over":
+        return
+    for vi, v in enumerate(sc.variants):
+        gap, _, _ = string_fronts(sc, vi)
+        types = _block_types(v)
+        per_host = [t for b, t in zip(v.blocks, types) for _ in range(b.count)]
+        if h.count > 1:
+            # host i+1 behind host i; all at hosts.speed, each block's own vType
+            leaders_decel = {id(t): _decel(t) for t in types}
+            for i in range(1, len(per_host)):
+                if i > 1 and per_host[i] is per_host[i - 1] and per_host[i - 1] is per_host[i - 2]:
+                    continue  # the same pair of vTypes as the host ahead: the same rule
+                need = insertion_gap(per_host[i], h.speed, h.speed, leaders_decel[id(per_host[i - 1])])
+                if gap <= need + 1e-9:
+                    key = "hosts.gap" if h.gap is not None else v.blocks[0].key("params.standstill_gap",
+                                                                               "hosts.gap")
+                    val.fail(key, f"{gap:g} m is too small for SUMO to insert host{i} behind host{i - 1} at "
+                                  f"{h.speed:g} m/s (variant {v.name}): it needs more than {need:.2f} m (the "
+                                  "vType's minGap plus its secure gap at that speed)")
+        if sc.lead is not None:
+            lg = sc.lead.gap_of(v)
+            need = insertion_gap(per_host[0], h.speed, sc.lead.v0, addl._COMMON["decel"])
+            if lg <= need + 1e-9:
+                val.fail("lead.gap", f"{lg:g} m is too small for SUMO to insert host0 behind the lead at "
+                                     f"{h.speed:g} m/s (variant {v.name}): it needs more than {need:.2f} m (the "
+                                     "vType's minGap plus its secure gap at that speed)")
+
+
+def _block_types(v) -> list[addl.HostType]:
+    """The vType of each block of a variant, as the bridge gives them (cosim.sumo.bridge.host_types)."""
+    from ..hosts import group_kind
+
+    return [addl.host_type(j, length=preset(b.vehicle).length, car_follow_model=group_kind(b.controller).sumo_model,
+                           time_headway=b.params.time_headway, set_speed=b.set_speed, a_max=b.params.a_max,
+                           a_min=b.params.a_min, standstill_gap=b.params.standstill_gap,
+                           comfort_decel=b.params.comfort_decel, sumo_params=tuple(getattr(b, "sumo", ())))
+            for j, b in enumerate(v.blocks)]
+
+
+def _decel(t: addl.HostType) -> float:
+    return float(addl.vtype_attrs(t)["decel"]) if t.car_follow_model else float(addl._COMMON["decel"])
+
+
+def _check_closed_lanes(sc: Scenario, road: _Road, val: Validator) -> None:
+    counts = dict(road.lane_counts)
+    for i, lane in enumerate(sc.sumo.closed_lanes):
+        edge, sep, index = lane.rpartition("_")
+        key = f"sumo.closed_lanes[{i}]"
+        if not sep or not index.isdigit() or edge not in counts:
+            val.fail(key, f"{excerpt(lane)} is not a lane of {sc.network} (lane IDs are EDGE_INDEX, e.g. "
+                          f"{road.edges[0]}_0)")
+        if int(index) >= counts[edge]:
+            val.fail(key, f"{excerpt(lane)} is not a lane of {sc.network}: edge {excerpt(edge)} has "
+                          f"{counts[edge]} lane(s) (indices 0-{counts[edge] - 1})")
+
+
+# the elements and attributes of a SUMO route file that name edges
+_EDGE_LISTS = {"route": ("edges",), "trip": ("via",), "flow": ("via",)}
+_EDGE_ONES = {"trip": ("from", "to"), "flow": ("from", "to"), "vehicle": ("from", "to"), "person": ()}
+
+
+def _check_route_files(sc: Scenario, road: _Road, val: Validator) -> None:
+    """Each of the user's traffic.route_files (not the wheel's) is XML, and names only edges of the
+    network: parsed with the standard library's XML parser (SUMO itself would stop the run)."""
+    import xml.etree.ElementTree as ET
+
+    own = sc.raw.get("traffic", {}).get("route_files", []) if isinstance(sc.raw.get("traffic"), dict) else []
+    for i, f in enumerate(sc.route_files[:len(own)]):
+        key = f"traffic.route_files[{i}]"
+        problem = path_problem(f)
+        if problem:
+            val.fail(key, problem)
+        try:
+            if Path(f).stat().st_size == 0:
+                val.fail(key, f"{excerpt(str(f))} is empty (a route file is XML with a <routes> element)")
+            for _, el in ET.iterparse(f, events=("end",)):
+                tag = el.tag.rsplit("}", 1)[-1]
+                for attr in _EDGE_LISTS.get(tag, ()):
+                    for e in (el.get(attr) or "").split():
+                        if e not in road.all_edges:
+                            val.fail(key, f"<{tag}> names edge {excerpt(e)}, which is not an edge of {sc.network}")
+                for attr in _EDGE_ONES.get(tag, ()):
+                    e = el.get(attr)
+                    if e is not None and e not in road.all_edges:
+                        val.fail(key, f"<{tag} {attr}=...> names edge {excerpt(e)}, which is not an edge of "
+                                      f"{sc.network}")
+                el.clear()
+        except ET.ParseError as e:
+            val.fail(key, f"not a valid XML route file: {e}")
+        except OSError as e:
+            val.fail(key, f"cannot read: {e.strerror or e}")
 
 
 def _warn_set_speeds(sc: Scenario, net: NetworkInfo, val: Validator) -> None:

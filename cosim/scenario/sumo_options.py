@@ -9,12 +9,28 @@
    replaced by the null device for the dry start, so that it writes nothing.
 
 Errors are ScenarioError on `sumo.extra_args[i]` (or `sumo.extra_args` for what only the dry start
-finds), with SUMO's first error line only.  The sumo binary is the eclipse-sumo wheel's.
+finds), with SUMO's first error line only (a warning is never quoted as the refusal: SUMO's warnings
+do not stop a run, and `cosim validate` and `cosim run` both accept them).  The sumo binary is the
+eclipse-sumo wheel's.
+
+An output file named in the options (SUMO writes it: `--summary-output`, `--fcd-output`, a log, ...)
+must be writable: its folder must exist and be writable, its path must encode as UTF-8.  Relative
+paths are resolved against the working directory, as SUMO does for the command line (SUMO's docs,
+"Basics/Using the Command Line Applications": relative paths in a configuration file are relative
+to that file, on the command line to the working directory; cosim gives SUMO the options on its
+command line, cosim/sumo/bridge.py, and does not change the working directory).
+
+The dry start is a child process that dies with cosim (Linux PR_SET_PDEATHSIG, as cosim/procs.py
+does for the workers, so a SIGKILL of cosim leaves no `sumo` behind), is killed at once when cosim
+is interrupted (Ctrl-C: exit 130 from the CLI; SIGTERM ends cosim, and the child with it), and has
+DRY_START_TIMEOUT to end.
 """
 
 from __future__ import annotations
 
+import ctypes
 import os
+import signal
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
@@ -23,7 +39,13 @@ from pathlib import Path
 
 from .schema import EXCERPT, ScenarioError, did_you_mean, excerpt
 
-DRY_START_TIMEOUT = 60.0  # s; a dry start takes about 0.1 s
+# s: a dry start takes 0.1-0.4 s (measured on this project's 2-core machine, idle and loaded); 10 s
+# is 25 times that, so a loaded machine does not trip it, yet an option that makes SUMO hang or
+# crawl (`--threads 100000` took 55-65 s to be refused) is refused in seconds, the same way by
+# `cosim validate` and `cosim run` (both give up at the same bound instead of one quoting what SUMO
+# said after a minute and the other timing out)
+DRY_START_TIMEOUT = 10.0
+_PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
 
 # The options cosim's bridge gives SUMO itself (cosim/sumo/bridge.py, sumo_args; a test checks that
 # this covers them), or that would stop SUMO from running: option -> what to use instead.
@@ -81,14 +103,42 @@ def _env() -> dict[str, str]:
     return {**os.environ, "SUMO_HOME": str(sumo_home())}
 
 
+def _die_with_parent() -> None:  # pragma: no cover - runs in the child between fork and exec
+    """preexec_fn of the dry start: SIGKILL when cosim dies (Linux; elsewhere nothing)."""
+    if sys.platform.startswith("linux"):
+        try:
+            ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+        except (OSError, AttributeError):
+            pass
+
+
 def _run(args: list[str], key: str, file: str | Path) -> subprocess.CompletedProcess:
+    """Run sumo with `args` (see the module doc: dies with cosim, killed on an interrupt, timeout)."""
     try:
-        return subprocess.run([str(sumo_binary()), *args], env=_env(), capture_output=True, text=True,
-                              errors="replace", stdin=subprocess.DEVNULL, timeout=DRY_START_TIMEOUT)
-    except subprocess.TimeoutExpired:
-        raise ScenarioError(file, key, f"a dry start of sumo did not end within {DRY_START_TIMEOUT:g} s") from None
+        proc = subprocess.Popen([str(sumo_binary()), *args], env=_env(), stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True, errors="replace",
+                                preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None)
     except OSError as e:
         raise ScenarioError(file, key, f"cannot start sumo for a dry start: {e.strerror or e}") from None
+    try:
+        out, err = proc.communicate(timeout=DRY_START_TIMEOUT)
+    except subprocess.TimeoutExpired:
+        _kill(proc)
+        raise ScenarioError(file, key, f"a dry start of sumo did not end within {DRY_START_TIMEOUT:g} s "
+                                       "(an option that makes SUMO hang or crawl?)") from None
+    except BaseException:  # KeyboardInterrupt (Ctrl-C): kill it and go, without waiting for it to end
+        _kill(proc)
+        raise
+    return subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
+
+
+def _kill(proc: subprocess.Popen) -> None:
+    """SIGKILL, without waiting: a SUMO with 100,000 threads takes seconds to be torn down by the
+    kernel; it is reaped when cosim exits (or by init)."""
+    try:
+        proc.kill()
+    except OSError:
+        pass
 
 
 def options(file: str | Path = "") -> tuple[dict[str, Option], dict[str, str]]:
@@ -110,7 +160,8 @@ def options(file: str | Path = "") -> tuple[dict[str, Option], dict[str, str]]:
 
 
 def first_error(text: str) -> str:
-    """SUMO's first error, its continuation lines joined: 'Error: A\\n B' -> 'A B'."""
+    """SUMO's first error, its continuation lines joined: 'Error: A\\n B' -> 'A B'.  Without an
+    error line, the last line that is not a warning (a warning never explains a refusal)."""
     lines = text.splitlines()
     for i, ln in enumerate(lines):
         if ln.startswith("Error:"):
@@ -120,8 +171,47 @@ def first_error(text: str) -> str:
                     break
                 parts.append(nxt.strip())
             return " ".join(p for p in parts if p)
-    tail = [ln.strip() for ln in lines if ln.strip()]
+    tail = [ln.strip() for ln in lines if ln.strip() and not ln.startswith("Warning:") and not ln.startswith(" ")]
     return tail[-1] if tail else "sumo failed without a message"
+
+
+def refusal(proc: subprocess.CompletedProcess) -> str | None:
+    """Why the dry start refused the options, or None when it ran: a non-zero exit (SUMO's first
+    error), or death by a signal.  SUMO's warnings alone are no refusal."""
+    if proc.returncode == 0:
+        return None
+    if proc.returncode < 0:
+        try:
+            name = signal.Signals(-proc.returncode).name
+        except ValueError:
+            name = f"signal {-proc.returncode}"
+        return f"sumo was killed by {name} during a dry start"
+    return first_error(proc.stderr + "\n" + proc.stdout)
+
+
+def output_problem(value: str, cwd: Path | None = None) -> str | None:
+    """Why SUMO could not write the output file `value` (relative to `cwd`, default the working
+    directory, as SUMO resolves the command line), or None."""
+    if value in ("", os.devnull, "stdout", "stderr", "-") or value.startswith(("tcp:", "udp:")):
+        return None  # SUMO's special names for the terminal, and sockets
+    try:
+        os.fsencode(value).decode("utf-8")
+        value.encode("utf-8")
+    except UnicodeError:
+        return f"{excerpt(value)} is not a UTF-8 path (SUMO could not open it)"
+    p = Path(value)
+    if not p.is_absolute():
+        p = (cwd or Path.cwd()) / p
+    if p.is_dir():
+        return f"{excerpt(value)} is a folder, not a file"
+    folder = p.parent
+    if not folder.is_dir():
+        return f"{excerpt(value)}: the folder {excerpt(str(folder))} does not exist"
+    if not os.access(folder, os.W_OK | os.X_OK):
+        return f"{excerpt(value)}: the folder {excerpt(str(folder))} is not writable"
+    if p.exists() and not os.access(p, os.W_OK):
+        return f"{excerpt(value)} exists and is not writable"
+    return None
 
 
 def check_extra_args(extra: tuple[str, ...] | list[str], net_file: Path, file: str | Path) -> None:
@@ -147,6 +237,10 @@ def check_extra_args(extra: tuple[str, ...] | list[str], net_file: Path, file: s
                 opt.type != "BOOL" or not extra[i + 1].startswith("-"))
             value = inline if eq else (extra[i + 1] if takes_value else None)
             if opt.writes and value is not None:
+                problem = output_problem(value)
+                if problem is not None:
+                    vkey = key if eq else f"sumo.extra_args[{i + 1}]"
+                    raise ScenarioError(file, vkey, f"--{canon}: {problem}")
                 value = os.devnull
             dry.append(f"--{canon}")
             if value is not None:
@@ -156,8 +250,8 @@ def check_extra_args(extra: tuple[str, ...] | list[str], net_file: Path, file: s
         dry.append(tok)
         i += 1
     proc = _run(["-n", str(net_file), *dry], "sumo.extra_args", file)
-    if proc.returncode != 0:
-        msg = first_error(proc.stderr + "\n" + proc.stdout)
+    msg = refusal(proc)
+    if msg is not None:
         raise ScenarioError(file, "sumo.extra_args", f"sumo refuses them: {msg[:4 * EXCERPT]}")
 
 
