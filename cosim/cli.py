@@ -63,6 +63,16 @@ def _load(path: str, quiet: bool = False):
     return sc
 
 
+MAX_LISTED = 20  # names listed in one line (variants); the rest are counted
+
+
+def _names(names, limit: int = MAX_LISTED) -> str:
+    """`a, b, c`, or the first `limit` and `... and N more`."""
+    names = list(names)
+    more = f", ... and {len(names) - limit} more" if len(names) > limit else ""
+    return ", ".join(names[:limit]) + more
+
+
 def gui_problem(env=None, platform: str | None = None, home: Path | None = None) -> str | None:
     """Why `--gui` cannot work here, or None: sumo-gui must be in the SUMO installation, traci
     importable, and (but on Windows) an X display named by DISPLAY (sumo-gui is an X11/FOX program;
@@ -92,18 +102,30 @@ def cmd_run(a) -> int:
     from .runner import RunIOError, run_scenario
 
     path = _scenario_file(a.scenario)
+    from .outdir import out_problem
+
+    problem = out_problem(a.out)
+    if problem is not None:
+        return _err(f"{problem[0]}: --out: {problem[1]}")
     sc = _load(path, quiet=a.quiet)
     known = [v.name for v in sc.variants]
+    seen: set[str] = set()
     for v in a.variant or []:
         if v not in known:
-            return _err(f"{path}: --variant {v}: no such variant; the scenario has {', '.join(known)}")
+            return _err(f"{path}: --variant {v}: no such variant; the scenario has {_names(known)}")
+        if v in seen:  # two workers would write one variant's files (issue 9)
+            return _err(f"{path}: --variant {v}: given twice; name each variant once")
+        seen.add(v)
     if a.jobs is not None and a.jobs < 1:
         return _err(f"{path}: --jobs {a.jobs}: must be at least 1")
     if a.gui:
         problem = gui_problem()
         if problem is not None:
             return _err(f"{path}: --gui: {problem}")
-    out = Path(a.out) if a.out else Path("results") / sc.name
+    out = Path(a.out) if a.out is not None else Path("results") / sc.name
+    problem = out_problem(str(out))
+    if problem is not None:  # the default results/<name>/ below a working directory that is not UTF-8
+        return _err(f"{problem[0]}: --out: {problem[1]}")
     formats = {"parquet": ("parquet",), "csv": ("csv",), "both": ("parquet", "csv")}[a.format]
     try:
         r = run_scenario(sc, out, overwrite=a.overwrite, variants=a.variant, formats=formats, plot=a.plot,
@@ -234,7 +256,7 @@ def cmd_validate(a) -> int:
     sc = _load(path)
     n_warn = f", {len(sc.warnings)} warning(s)" if sc.warnings else ""
     print(f"ok: {path}: scenario {sc.name!r} on {sc.network}, {sc.duration:g} s, "
-          f"{sc.hosts.count} host(s), variants {', '.join(v.name for v in sc.variants)}{n_warn}")
+          f"{sc.hosts.count} host(s), variants {_names(v.name for v in sc.variants)}{n_warn}")
     return 0
 
 
@@ -250,15 +272,19 @@ def cmd_networks(a) -> int:
 
 
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="cosim", description="Co-simulate the Event-Driven ACC with SUMO (libsumo).")
+    # allow_abbrev=False (here and on every subcommand): an abbreviated option is an error, not a
+    # guess at which option was meant
+    p = argparse.ArgumentParser(prog="cosim", description="Co-simulate the Event-Driven ACC with SUMO (libsumo).",
+                                allow_abbrev=False)
     sub = p.add_subparsers(dest="command", required=True)
 
-    r = sub.add_parser("run", help="run a scenario", description="Run every variant of a scenario in SUMO.")
+    r = sub.add_parser("run", allow_abbrev=False, help="run a scenario", description="Run every variant of a scenario in SUMO.")
     r.add_argument("scenario", help="scenario TOML file, or the name of a shipped one (cosim scenarios)")
     r.add_argument("--out", help="results folder (default: results/<scenario name>/); must be new or empty")
     r.add_argument("--overwrite", action="store_true",
                    help="replace the results of an earlier run in --out (only once this run succeeds)")
-    r.add_argument("--variant", action="append", metavar="NAME", help="run only this variant (repeatable)")
+    r.add_argument("--variant", action="append", metavar="NAME",
+                   help="run only this variant (repeatable, each variant once: a repeated name is an error)")
     r.add_argument("--format", choices=("parquet", "csv", "both"), default="parquet",
                    help="log format: log.parquet, log.csv or both (default: parquet)")
     r.add_argument("--plot", action=argparse.BooleanOptionalAction, default=True,
@@ -269,23 +295,23 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--jobs", type=int, default=None, help="parallel SUMO processes (default: cores)")
     r.set_defaults(func=cmd_run)
 
-    pl = sub.add_parser("plot", help="plot a results folder",
+    pl = sub.add_parser("plot", allow_abbrev=False, help="plot a results folder",
                         description="Redraw every plot a run draws (speed, gap, accel, summary.png, and as the "
                                     "run has them peak_deviation, space_time_<variant>, comparison.png), e.g. "
                                     "after cosim run --no-plot.")
     pl.add_argument("dir", help="results folder of cosim run")
     pl.set_defaults(func=cmd_plot)
 
-    v = sub.add_parser("validate", help="check a scenario file", description="Validate a scenario without running it.")
+    v = sub.add_parser("validate", allow_abbrev=False, help="check a scenario file", description="Validate a scenario without running it.")
     v.add_argument("scenario", help="scenario TOML file, or the name of a shipped one")
     v.set_defaults(func=cmd_validate)
 
-    sl = sub.add_parser("scenarios", help="list the shipped scenarios and sweeps",
+    sl = sub.add_parser("scenarios", allow_abbrev=False, help="list the shipped scenarios and sweeps",
                         description="List the shipped scenarios (run one with `cosim run NAME`) and sweeps "
                                     "(`cosim sweep NAME`).")
     sl.set_defaults(func=cmd_scenarios)
 
-    n = sub.add_parser("networks", help="list the road networks", description="List networks: length, lanes, limits.")
+    n = sub.add_parser("networks", allow_abbrev=False, help="list the road networks", description="List networks: length, lanes, limits.")
     n.set_defaults(func=cmd_networks)
 
     from .sweep.cli import register as register_sweep  # `sweep`, `sweep-plot`: cosim/sweep/cli.py

@@ -63,6 +63,28 @@ class OutputError(Exception):
         super().__init__(f"{self.path}: --out: {problem}")
 
 
+def out_problem(out: str | None) -> tuple[str, str] | None:
+    """(what to name, problem) when `--out` cannot be used, or None: an empty path (it used to mean
+    the default folder, silently), or a path that does not encode as UTF-8 (pyarrow's ParquetWriter
+    and the atomic writers refuse it only after the whole run; the working directory counts, as a
+    relative --out lies below it)."""
+    if out is None:
+        return None
+    if out == "" or not out.strip():
+        return (repr(out), "empty path (omit --out for the default results/<scenario name>/)")
+    try:
+        out.encode("utf-8")
+    except UnicodeEncodeError:
+        return (out.encode("utf-8", "backslashreplace").decode("utf-8"),
+                "the path is not UTF-8 (rename the folder; cosim writes UTF-8 paths only)")
+    try:
+        os.path.abspath(out).encode("utf-8")
+    except UnicodeEncodeError:
+        return (out, "the working directory's path is not UTF-8 (run from another folder, or give an --out "
+                     "with a UTF-8 absolute path; cosim writes UTF-8 paths only)")
+    return None
+
+
 # ---------------------------------------------------------------------------------- marker
 
 

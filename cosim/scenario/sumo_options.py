@@ -55,6 +55,9 @@ RESERVED: dict[str, str] = {
     "route-files": "use traffic.route_files",
     "step-length": "use scenario.step",
     "seed": "use scenario.seed",
+    # cosim steps SUMO to scenario.duration itself; SUMO's --end was silently ignored (a run of 10 s
+    # with --end 5 logged all 10 s)
+    "end": "use scenario.duration (cosim steps SUMO to the end of the run itself)",
     "step-method.ballistic": "use scenario.step_method",
     "lanechange.duration": "use sumo.lanechange_duration",
     "collision.action": "cosim counts collisions with 'warn'",

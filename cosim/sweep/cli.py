@@ -25,7 +25,7 @@ def _err(line: str) -> int:
 
 
 def register(sub) -> None:
-    s = sub.add_parser("sweep", help="run a parameter sweep",
+    s = sub.add_parser("sweep", allow_abbrev=False, help="run a parameter sweep",
                        description="Run every combination of a sweep file's parameters into one partitioned "
                                    "parquet dataset (docs/sweeps.md).")
     s.add_argument("sweep", help="sweep TOML file, or the name of a shipped one (cosim scenarios)")
@@ -39,14 +39,15 @@ def register(sub) -> None:
     s.add_argument("--quiet", action="store_true", help="no progress on stderr, no report")
     s.set_defaults(func=cmd_sweep)
 
-    p = sub.add_parser("sweep-plot", help="plot a metric of a sweep",
+    p = sub.add_parser("sweep-plot", allow_abbrev=False, help="plot a metric of a sweep",
                        description="Plot a metric of the sweep table against a parameter, one line per value of "
                                    "another.")
     p.add_argument("dir", help="the sweep's results folder")
     p.add_argument("--metric", required=True, help="a column of sweep.parquet, or a unique dotted suffix of one")
     p.add_argument("--x", required=True, help="the parameter on the x axis")
     p.add_argument("--by", help="one line per value of this parameter")
-    p.add_argument("--where", action="append", default=[], metavar="NAME=VALUE", help="fix a parameter (repeatable)")
+    p.add_argument("--where", action="append", default=[], metavar="NAME=VALUE",
+                   help="fix a parameter (repeatable, each parameter once: a repeated NAME is an error)")
     p.add_argument("--out", help="PNG file (default: DIR/<metric>_vs_<x>.png)")
     p.add_argument("--logx", action="store_true")
     p.add_argument("--logy", action="store_true")
@@ -87,6 +88,10 @@ def cmd_sweep(a) -> int:
         return _err(f"{a.sweep}: --executor dask: needs --scheduler ADDRESS (a running Dask scheduler)")
     if a.scheduler and a.executor != "dask":
         return _err(f"{a.sweep}: --scheduler: only with --executor dask")
+    from ..scenario.check import path_problem
+
+    if path_problem(a.sweep):
+        return _err(f"{a.sweep}: {path_problem(a.sweep)}")
     try:
         sw = load_sweep(a.sweep)
         doc = base_document(sw)
@@ -97,10 +102,15 @@ def cmd_sweep(a) -> int:
         return EXIT_USAGE
     except ScenarioError as e:
         return _err(str(e))
+    from ..outdir import out_problem
+
+    out = Path(a.out) if a.out is not None else Path("results") / sw.name
+    problem = out_problem(a.out) or out_problem(str(out))
+    if problem is not None:
+        return _err(f"{problem[0]}: --out: {problem[1]}")
     if a.dry_run:
         print(describe(sw, runs))
         return 0
-    out = Path(a.out) if a.out else Path("results") / sw.name
     if a.executor == "dask":
         try:
             import distributed  # noqa: F401
@@ -153,16 +163,18 @@ def cmd_sweep_plot(a) -> int:
     from .table import read_table
 
     d = Path(a.dir)
-    try:
-        st = read_table(d)
-    except FileNotFoundError:
-        return _err(f"{d}: no sweep.parquet here (run `cosim sweep` first)")
     where = {}
     for w in a.where:
         k, eq, v = w.partition("=")
         if not eq:
             return _err(f"{d}: --where {w}: expected NAME=VALUE")
+        if k in where:  # the later one would silently win
+            return _err(f"{d}: --where {w}: {k} is already fixed (--where {k}={where[k]}); fix each parameter once")
         where[k] = v
+    try:
+        st = read_table(d)
+    except FileNotFoundError:
+        return _err(f"{d}: no sweep.parquet here (run `cosim sweep` first)")
     out = Path(a.out) if a.out else None
     if out is not None and out.suffix != ".png":
         return _err(f"{d}: --out {out}: must end in .png")

@@ -31,10 +31,15 @@ from pathlib import Path
 from typing import Any
 
 from ..layout import COLUMN_NAMES
+from ..scenario.names import name_problem
 from ..scenario.schema import Key, ScenarioError, Validator, positive
 from .dataset import format_value
 
-MAX_RUNS = 100_000  # every run is validated and held in memory before the first one starts
+# Every run is validated and held in memory before the first one starts (about 20 KB and 1-5 ms of
+# checks each: 100,000 runs are ~2 GB and minutes before anything runs), so a sweep is capped; the
+# count is taken from the ranges' arithmetic before any list of values is built (a range of 1e9
+# values took 120 s and 2.2 GB in `cosim sweep --dry-run` before it was refused)
+MAX_RUNS = 100_000
 SIG_DIGITS = 12  # computed values (range, logspace) are rounded to this many significant digits
 
 # Columns of the sweep table that are not parameters (cosim.sweep.table); parameter names must differ.
@@ -164,6 +169,12 @@ def round_sig(x: float) -> float:
     return float(f"{x:.{SIG_DIGITS}g}")
 
 
+def range_count(start, stop, step) -> float:
+    """How many values arange(start, stop, step) gives, without building them (a float: it may be huge)."""
+    n = math.floor((stop - start) / step + 1e-9) + 1
+    return max(n, 0)
+
+
 def arange(start, stop, step) -> list:
     """start, start + step, ... while not past stop (stop included within 1e-9 of a step)."""
     n = math.floor((stop - start) / step + 1e-9) + 1
@@ -198,23 +209,30 @@ def _values(val: Validator, raw: dict, p: dict, where: str) -> tuple:
         return tuple(vs)
     r = raw[kind]
     num = {k: r[k] for k in r}  # the raw numbers: integers stay integers
+    for k in ("start", "stop"):
+        if not math.isfinite(float(num[k])):
+            val.fail(f"{where}.{kind}.{k}", "must be finite")
     if kind == "range":
         if num["step"] == 0:
             val.fail(f"{where}.range.step", "must not be 0")
+        if not math.isfinite(float(num["step"])):
+            val.fail(f"{where}.range.step", "must be finite")
         if (num["stop"] - num["start"]) * num["step"] < 0:
             val.fail(f"{where}.range", f"step {num['step']!r} never reaches stop {num['stop']!r} from start "
                                        f"{num['start']!r}")
+        n = range_count(num["start"], num["stop"], num["step"])
+        if n > MAX_RUNS:  # counted, not built
+            val.fail(f"{where}.range", f"gives {n:g} values; a sweep has at most {MAX_RUNS} runs")
         vs = arange(num["start"], num["stop"], num["step"])
     else:
         if num["num"] < 1:
             val.fail(f"{where}.logspace.num", f"must be >= 1, got {num['num']!r}")
+        if num["num"] > MAX_RUNS:
+            val.fail(f"{where}.logspace.num", f"{num['num']} values; a sweep has at most {MAX_RUNS} runs")
         for k in ("start", "stop"):
             if not num[k] > 0:
                 val.fail(f"{where}.logspace.{k}", f"must be > 0, got {num[k]!r}")
         vs = logspace(float(num["start"]), float(num["stop"]), num["num"])
-    for k in ("start", "stop"):
-        if not math.isfinite(float(num[k])):
-            val.fail(f"{where}.{kind}.{k}", "must be finite")
     if len(vs) > MAX_RUNS:
         val.fail(f"{where}.{kind}", f"gives {len(vs)} values; at most {MAX_RUNS}")
     return tuple(vs)
@@ -259,6 +277,9 @@ def from_dict(doc: dict[str, Any], path: Path) -> Sweep:
     val = Validator(path)
     d = val.table(doc, SCHEMA, "")
     sw = d["sweep"]
+    problem = name_problem(sw["name"])  # results/<name>/: the scenario names' rule (cosim.scenario.names)
+    if problem:
+        val.fail("sweep.name", f"{problem} (results go to results/<name>/)")
     params: list[Param] = []
     raw_params = doc.get("param", [])
     for i, p in enumerate(d["param"]):
