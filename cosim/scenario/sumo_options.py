@@ -46,6 +46,12 @@ from .schema import EXCERPT, ScenarioError, did_you_mean, excerpt
 # said after a minute and the other timing out)
 DRY_START_TIMEOUT = 10.0
 _PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+DID_NOT_END = (f"a dry start of sumo with these options did not end (it was killed, or took more than "
+               f"{DRY_START_TIMEOUT:g} s): an option that makes SUMO hang, crawl or run out of resources?")
+# SUMO's --threads (parallel routing and simulation threads): each thread is an OS thread with its own
+# stack; 100,000 made the dry start crawl for 55-65 s (7 s of system time) before SUMO or the kernel
+# gave up.  1024 is far above any machine's useful core count for SUMO's parallel parts.
+MAX_THREADS = 1024
 
 # The options cosim's bridge gives SUMO itself (cosim/sumo/bridge.py, sumo_args; a test checks that
 # this covers them), or that would stop SUMO from running: option -> what to use instead.
@@ -127,8 +133,7 @@ def _run(args: list[str], key: str, file: str | Path) -> subprocess.CompletedPro
         out, err = proc.communicate(timeout=DRY_START_TIMEOUT)
     except subprocess.TimeoutExpired:
         _kill(proc)
-        raise ScenarioError(file, key, f"a dry start of sumo did not end within {DRY_START_TIMEOUT:g} s "
-                                       "(an option that makes SUMO hang or crawl?)") from None
+        raise ScenarioError(file, key, DID_NOT_END) from None
     except BaseException:  # KeyboardInterrupt (Ctrl-C): kill it and go, without waiting for it to end
         _kill(proc)
         raise
@@ -183,12 +188,8 @@ def refusal(proc: subprocess.CompletedProcess) -> str | None:
     error), or death by a signal.  SUMO's warnings alone are no refusal."""
     if proc.returncode == 0:
         return None
-    if proc.returncode < 0:
-        try:
-            name = signal.Signals(-proc.returncode).name
-        except ValueError:
-            name = f"signal {-proc.returncode}"
-        return f"sumo was killed by {name} during a dry start"
+    if proc.returncode < 0:  # killed (by the kernel or a resource limit): the same words as a timeout, as
+        return DID_NOT_END  # which of the two comes first depends on the machine's load
     return first_error(proc.stderr + "\n" + proc.stdout)
 
 
@@ -239,6 +240,10 @@ def check_extra_args(extra: tuple[str, ...] | list[str], net_file: Path, file: s
             takes_value = not eq and i + 1 < len(extra) and (
                 opt.type != "BOOL" or not extra[i + 1].startswith("-"))
             value = inline if eq else (extra[i + 1] if takes_value else None)
+            if canon == "threads" and value is not None and value.strip().lstrip("+").isdigit() \
+                    and int(value) > MAX_THREADS:
+                raise ScenarioError(file, key if eq else f"sumo.extra_args[{i + 1}]",
+                                    f"--threads {excerpt(value)}: at most {MAX_THREADS} (each is an OS thread)")
             if opt.writes and value is not None:
                 problem = output_problem(value)
                 if problem is not None:

@@ -222,7 +222,7 @@ def _values(val: Validator, raw: dict, p: dict, where: str) -> tuple:
                                        f"{num['start']!r}")
         n = range_count(num["start"], num["stop"], num["step"])
         if n > MAX_RUNS:  # counted, not built
-            val.fail(f"{where}.range", f"gives {n:g} values; a sweep has at most {MAX_RUNS} runs")
+            val.fail(f"{where}.range", f"gives {n:,} values; a sweep has at most {MAX_RUNS:,} runs")
         vs = arange(num["start"], num["stop"], num["step"])
     else:
         if num["num"] < 1:
