@@ -243,24 +243,26 @@ def path_problem(path: str | Path) -> str | None:
 
 
 def insertion_gap(follower: addl.HostType | None, v: float, v_leader: float, leader_decel: float) -> float:
-    """m, the smallest gap (front to the leader's back) at which SUMO inserts a host of the vType
-    `follower` (None: a cosim-driven host) at speed `v` behind a leader at `v_leader`: SUMO's
-    insertion check (MSLane::isInsertionSuccess) refuses a departSpeed above the car-following
-    model's safe speed for gap - minGap, which is the speed at which minGap plus the secure gap
-    (MSCFModel::getSecureGap: v tau + v^2 / 2 b - v_leader^2 / 2 b_leader, ballistic) fits.  The
-    vTypes are cosim's (cosim/sumo/additional.py): a cosim-driven host has minGap 2.5 m
-    (HOST_MIN_GAP, SUMO's default), tau HOST_TAU = 0.1 s and decel 4.9 m/s^2; a SUMO-driven block
-    its model's minGap and tau (params.time_headway) and decel -params.a_min.  Measured with the
-    wheel's SUMO: two cosim-driven hosts at 10 m/s are refused at 3.5 m and inserted at 3.6 m
-    (2.5 + 10 x 0.1 = 3.5).  With step_method = "euler" SUMO's brake gaps are discretised; the
-    formula is then a lower bound."""
+    """m, the gap (front to the leader's back) that SUMO needs to insert a host of the vType `follower`
+    (None: a cosim-driven host) at speed `v` behind a leader at `v_leader`; a gap at or below it is refused.
+
+    * Every vType: its minGap (SUMO's insertion check, MSLane::isInsertionSuccess, subtracts the
+      follower's minGap from the gap before anything else).  The vTypes are cosim's
+      (cosim/sumo/additional.py): 2.5 m (HOST_MIN_GAP, SUMO's default), IDM's params.standstill_gap.
+    * A cosim-driven host (Krauss, tau HOST_TAU = 0.1 s, decel 4.9 m/s^2, cosim/sumo/additional.py)
+      also needs Krauss's secure gap at its departSpeed: SUMO refuses a departSpeed above the model's
+      safe speed for gap - minGap, the speed at which MSCFModel::getSecureGap = v tau + v^2 / 2 b -
+      v_leader^2 / 2 b_leader (ballistic) fits.  Measured with the wheel's SUMO (1.28): two hosts at
+      10 m/s are refused at 3.5 m and inserted at 3.6 m (2.5 + 10 x 0.1 = 3.5).  With step_method =
+      "euler" SUMO's brake gaps are discretised, and the formula is a lower bound.
+    * A SUMO-driven block (sumo-acc, sumo-cacc, krauss, idm) is checked for its minGap only: each of
+      SUMO's models has its own insertion speed rule; a gap it refuses above minGap fails that variant
+      at the start (exit 1, recorded in summary.json, the other variants kept)."""
     if follower is None or not follower.car_follow_model:
         min_gap, tau, decel = addl.HOST_MIN_GAP, addl.HOST_TAU, addl._COMMON["decel"]
-    else:
-        attrs = addl.vtype_attrs(follower)
-        min_gap, tau, decel = float(attrs["minGap"]), float(attrs["tau"]), float(attrs["decel"])
-    secure = v * tau + v * v / (2 * decel) - v_leader * v_leader / (2 * leader_decel)
-    return min_gap + max(secure, 0.0)
+        secure = v * tau + v * v / (2 * decel) - v_leader * v_leader / (2 * leader_decel)
+        return min_gap + max(secure, 0.0)
+    return float(addl.vtype_attrs(follower)["minGap"])
 
 
 def _check_gaps(sc: Scenario, val: Validator) -> None:
@@ -284,15 +286,21 @@ def _check_gaps(sc: Scenario, val: Validator) -> None:
                     key = "hosts.gap" if h.gap is not None else v.blocks[0].key("params.standstill_gap",
                                                                                "hosts.gap")
                     val.fail(key, f"{gap:g} m is too small for SUMO to insert host{i} behind host{i - 1} at "
-                                  f"{h.speed:g} m/s (variant {v.name}): it needs more than {need:.2f} m (the "
-                                  "vType's minGap plus its secure gap at that speed)")
+                                  f"{h.speed:g} m/s (variant {v.name}): it needs more than {need:.2f} m "
+                                  f"({_why(per_host[i])})")
         if sc.lead is not None:
             lg = sc.lead.gap_of(v)
             need = insertion_gap(per_host[0], h.speed, sc.lead.v0, addl._COMMON["decel"])
             if lg <= need + 1e-9:
                 val.fail("lead.gap", f"{lg:g} m is too small for SUMO to insert host0 behind the lead at "
-                                     f"{h.speed:g} m/s (variant {v.name}): it needs more than {need:.2f} m (the "
-                                     "vType's minGap plus its secure gap at that speed)")
+                                     f"{h.speed:g} m/s (variant {v.name}): it needs more than {need:.2f} m "
+                                     f"({_why(per_host[0])})")
+
+
+def _why(t: addl.HostType) -> str:
+    if t.car_follow_model:
+        return f"the minGap of its SUMO {t.car_follow_model} vType"
+    return "SUMO's minGap of 2.5 m plus the secure gap at that speed"
 
 
 def _block_types(v) -> list[addl.HostType]:
