@@ -137,11 +137,19 @@ def test_default_output_folder(tmp_path):
 
 
 def test_unsafe_insertion_is_reported(tmp_path):
-    # SUMO refuses to insert the hosts in every variant: each variant failed (exit 1, not 2:
-    # the scenario file is valid), each with its error in summary.json, and no rows
-    f = scenario(tmp_path, duration=6.0).read_text().replace("count = 2", "count = 2\ngap = 0.0")
+    # a gap SUMO cannot insert the cosim-driven hosts at is refused before anything starts (exit 2,
+    # validate and run alike: cosim.scenario.check.insertion_gap); a gap that only SUMO's own ACC
+    # model refuses (5 m, above its minGap) fails each such variant at the start: exit 1, not 2 (the
+    # scenario file is valid), each with its error in summary.json, and no rows
+    f = scenario(tmp_path, duration=6.0).read_text()
     g = tmp_path / "bad.toml"
-    g.write_text(f)
+    g.write_text(f.replace("count = 2", "count = 2\ngap = 0.0"))
+    for cmd in (("run", g, "--out", tmp_path / "o0", "--quiet"), ("validate", g)):
+        p = cosim(*cmd)
+        assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr
+        assert p.stderr.count("\n") == 1 and p.stderr.startswith(f"error: {g}: hosts.gap: 0 m is too small"), p.stderr
+    assert not (tmp_path / "o0").exists()
+    g.write_text(f.replace("count = 2", "count = 2\ngap = 5.0").replace('controller = "edacc"', 'controller = "sumo-acc"'))
     p = cosim("run", g, "--out", tmp_path / "o", "--quiet")
     assert p.returncode == 1 and "pending" in p.stderr and "Traceback" not in p.stderr
     assert p.stderr.count("\n") == 1 and p.stderr.startswith("error: variants edacc, sumo-acc failed")

@@ -467,13 +467,16 @@ def test_run_files_are_bit_identical_with_1_worker_and_on_dask(small):
 
 @pytest.mark.sumo
 def test_failed_run_and_killed_worker_are_recorded_and_retried(tmp_path):
-    # hosts.gap = 0 makes SUMO refuse to insert host1 (runs 0, 1); the worker running run 3 is killed
+    # SUMO's own ACC model refuses to insert host1 at hosts.gap = 5 m (runs 0, 1; a gap below what
+    # SUMO inserts cosim's hosts at is refused before the sweep starts); the worker of run 3 is killed
     base(tmp_path, duration=10.0)
+    (tmp_path / "base.toml").write_text((tmp_path / "base.toml").read_text().replace(
+        'controller = "edacc"', 'controller = "sumo-acc"'))
     f = sweep_file(tmp_path, """
 [[param]]
 key = "hosts.gap"
 name = "host_gap"
-values = [0.0, 20.0, 30.0]
+values = [5.0, 40.0, 60.0]
 [[param]]
 key = "variants.edacc.params.time_headway"
 name = "h"
@@ -506,7 +509,7 @@ values = [0.8, 1.2]
     assert "failed, will retry" in stderr
     # the other runs are whole, the failed ones left nothing, no attempt is left half-written
     assert sorted(str(p.relative_to(out / "runs")) for p in (out / "runs").glob("*/*")) == \
-        ["host_gap=20.0/h=0.8", "host_gap=20.0/h=1.2", "host_gap=30.0/h=0.8", "host_gap=30.0/h=1.2"]
+        ["host_gap=40.0/h=0.8", "host_gap=40.0/h=1.2", "host_gap=60.0/h=0.8", "host_gap=60.0/h=1.2"]
     assert not any((out / ds.PARTIAL).iterdir())
 
 
