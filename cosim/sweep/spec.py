@@ -60,7 +60,8 @@ def _number_keys(stop_doc: str, third: str, third_kind: str, third_doc: str) -> 
 
 SCHEMA: dict[str, Key] = {
     "sweep": Key("table", required=True, doc="what the sweep is", sub={
-        "name": Key("str", required=True, doc="results go to results/<name>/ unless --out says otherwise"),
+        "name": Key("str", required=True, doc="results go to results/<name>/ unless --out says otherwise; one "
+                                              "plain folder name, by the rule of scenario.name"),
         "description": Key("str", "", doc="free text"),
         "base": Key("str", required=True,
                     doc="the base scenario: a TOML file relative to the sweep file, or the name of a shipped "
