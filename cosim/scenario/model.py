@@ -24,6 +24,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from ..control.cacc import CACC_SETTABLE, CACCParams
 from ..control.params import ControllerParams
 from ..control.plants import plant_lag
@@ -36,12 +38,15 @@ from ..takeover import REACTION_TIME, TakeoverParams
 from ..profiles import (TIME_UNITS, BrakePulse, Chirp, LeadProfile, Phase, Piecewise, Sinusoid, Step, Trace,
                         initial_speed, load_trace)
 from ..sumo.additional import tunables_of
-from ..sumo.networks import MAX_LANES, RING_DEFAULT_CIRCUMFERENCE, NetworkError, SpeedZone, network
+from ..sumo.networks import MAX_LANES, MIN_ZONE_LENGTH, RING_DEFAULT_CIRCUMFERENCE, NetworkError, SpeedZone, network
 from ..sumo.osm import HOST_PLACEMENTS
 from ..sumo.ring_traffic import HUMAN_LENGTH, HUMAN_MODELS
 from ..v2v import ChannelParams
 from ..vehicle.params import PRESETS, preset
 from . import params as cp
+from .files import MAX_SCENARIO_BYTES, MAX_TRACE_BYTES, file_problem
+from .limits import (MAX_ACCEL, MAX_DECEL, MAX_RADAR_RANGE, MAX_TIME_CONSTANT, MAX_VEHICLE_SPEED, RADAR, TIME,
+                     TYRE_LIMIT, within)
 from .names import name_problem
 from .schema import (
     PLAUSIBLE_SPEED,
@@ -54,6 +59,7 @@ from .schema import (
     int_range,
     key_excerpt,
     non_negative,
+    plain,
     positive,
 )
 
@@ -111,10 +117,13 @@ def _input_keys() -> dict[str, Key]:
         "duration": Key("float", None, check=positive, unit="s",
                         doc="chirp: length of the sweep (default 600); pulse: length of the braking"),
         "speed": Key("speed", None, check=non_negative, unit="m/s", doc="pulse: speed before the pulse"),
-        "decel": Key("float", None, check=positive, unit="m/s^2", doc="pulse: deceleration (a magnitude)"),
+        "decel": Key("float", None, check=within(0, MAX_DECEL, "m/s^2", TYRE_LIMIT), unit="m/s^2",
+                     doc=f"pulse: deceleration (a magnitude), (0, {MAX_DECEL:.1f}]: the tyre limit, 1.2 g "
+                         "(Wong 2008)"),
         "at": Key("float", None, check=non_negative, unit="s", doc="pulse, step: when it starts (pulse default 0)"),
-        "recover_accel": Key("float", None, check=non_negative, unit="m/s^2",
-                             doc="pulse: ramp back to speed at this rate (default 0: stay low)"),
+        "recover_accel": Key("float", None, check=within(0, MAX_ACCEL, "m/s^2", TYRE_LIMIT, lo_open=False),
+                             unit="m/s^2", doc=f"pulse: ramp back to speed at this rate, [0, {MAX_ACCEL:.1f}] "
+                                               "(default 0: stay low)"),
         "speed0": Key("speed", None, check=non_negative, unit="m/s", doc="step: speed before"),
         "speed1": Key("speed", None, check=non_negative, unit="m/s", doc="step: speed after"),
         "accel": Key("float", None, check=positive, unit="m/s^2", doc="step: ramp rate (default: an exact step)"),
@@ -145,7 +154,8 @@ def _block_keys() -> dict[str, Key]:
         "controller": Key("str", None, choices=CONTROLLERS, doc="default: the variant's controller"),
         "vehicle": Key("str", None, choices=tuple(PRESETS), doc="default: hosts.vehicle"),
         "plant": Key("str", None, choices=PLANTS, doc="default: hosts.plant"),
-        "tau": Key("float", None, check=positive, unit="s", doc="lag plant time constant (default: hosts.tau)"),
+        "tau": Key("float", None, check=within(0, MAX_TIME_CONSTANT, "s", TIME), unit="s",
+                   doc=f"lag plant time constant, (0, {MAX_TIME_CONSTANT:g}] (default: hosts.tau)"),
         "set_speed": Key("speed", None, check=positive, unit="m/s", doc="default: hosts.set_speed"),
         "params": Key("dict", {}, doc="ControllerParams overrides for this block"),
         "sumo": Key("dict", {}, doc="a SUMO-driven block (sumo-acc, sumo-cacc, krauss, idm): its model's own vType "
@@ -229,7 +239,8 @@ def _fault_keys() -> dict[str, Key]:
         "probability": Key("float", None, check=non_negative, unit="-",
                            doc="dropout: probability per step of no target, [0, 1] (default 1)"),
         "latency": Key("float", None, check=non_negative, unit="s", doc="latency: added to the radar's latency"),
-        "distance": Key("float", None, check=positive, unit="m", doc="ghost: range of the false target"),
+        "distance": Key("float", None, check=within(0, MAX_RADAR_RANGE, "m", RADAR), unit="m",
+                        doc=f"ghost: range of the false target, (0, {MAX_RADAR_RANGE:g}] (a radar's range)"),
         "speed": Key("speed", None, check=non_negative, unit="m/s",
                      doc="ghost: the false target's reported speed (default 0)"),
         "limit": Key("speed", None, check=positive, unit="m/s", doc="gps_limit: the wrong limit the map gives"),
@@ -244,8 +255,9 @@ SENSOR_KEYS: dict[str, Key] = {
 DRIVER_KEYS: dict[str, Key] = {
     "takeover": Key("bool", True, doc="after a Fault drops a host to Standby the driver takes over (SUMO's "
                     "car-following model drives it) until SET again"),
-    "reaction_time": Key("float", REACTION_TIME, check=non_negative, unit="s",
-                         doc="from the drop to Standby to the takeover (Green 2000: 1.25 s, unexpected signal)"),
+    "reaction_time": Key("float", REACTION_TIME, check=within(0, MAX_TIME_CONSTANT, "s", TIME, lo_open=False),
+                         unit="s", doc=f"from the drop to Standby to the takeover, [0, {MAX_TIME_CONSTANT:g}] (Green "
+                                       "2000: 1.25 s, unexpected signal; take-overs: 2-26 s, Eriksson & Stanton 2017)"),
 }
 
 
@@ -263,14 +275,16 @@ SCHEMA: dict[str, Key] = {
                            doc="which traffic vehicles get log rows: those a host follows, all, or none"),
         "log_every": Key("int", 1, check=positive, doc="log every n-th step"),
         "warm_up": Key("float", None, check=non_negative, unit="s",
-                       doc="the summary's extremes skip this start of the run (default: the auto rule of "
-                           "docs/results.md, capped at the first scripted change)"),
+                       doc="the summary's extremes skip this start of the run, below scenario.duration (default: "
+                           "the auto rule of docs/results.md, capped at the first scripted change)"),
     }),
     "hosts": Key("table", required=True, doc="the string of host vehicles", sub={
         "count": Key("int", 1, check=int_range(1, MAX_HOSTS), doc="number of hosts in the string"),
         "vehicle": Key("str", "paper-car", choices=tuple(PRESETS), doc="vehicle preset"),
         "plant": Key("str", "driveline", choices=PLANTS, doc="driveline model, or the paper's lag (Eq. 12)"),
-        "tau": Key("float", 0.5, check=positive, unit="s", doc="time constant of the lag plant"),
+        "tau": Key("float", 0.5, check=within(0, MAX_TIME_CONSTANT, "s", TIME), unit="s",
+                   doc=f"time constant of the lag plant, (0, {MAX_TIME_CONSTANT:g}] (a car's is 0.1-0.6 s, "
+                       "Rajamani 2012)"),
         "speed": Key("speed", required=True, check=non_negative, unit="m/s", doc="initial speed"),
         "set_speed": Key("speed", required=True, check=positive, unit="m/s", doc="driver's set speed"),
         "gap": Key("float", None, check=non_negative, unit="m",
@@ -280,7 +294,8 @@ SCHEMA: dict[str, Key] = {
                           doc="front of the last host, along the main route"),
         "depart": Key("float", 0.0, check=non_negative, unit="s",
                       doc="SUMO time at which the string is inserted (traffic runs before)"),
-        "radar_range": Key("float", 150.0, check=positive, unit="m", doc="radar range"),
+        "radar_range": Key("float", 150.0, check=within(0, MAX_RADAR_RANGE, "m", RADAR), unit="m",
+                           doc=f"radar range, (0, {MAX_RADAR_RANGE:g}] (long-range 77 GHz ACC radars: about 250 m)"),
         "backstop": Key("bool", False, doc="let SUMO's safe speed clip commands (speedMode 65); reported as overrides"),
         "start": Key("str", "standby", choices=HOST_STARTS,
                      doc="standby: every cosim-driven host starts in Standby and engages after the dwell (the "
@@ -306,7 +321,8 @@ SCHEMA: dict[str, Key] = {
     }),
     "cut_in": Key("tables", [], doc="vehicles that change into the hosts' lane", sub={
         "at": Key("float", required=True, check=non_negative, unit="s", doc="when it changes into the lane"),
-        "gap": Key("float", 25.0, check=non_negative, unit="m", doc="gap ahead of the target host at that time"),
+        "gap": Key("float", 25.0, check=positive, unit="m",
+                   doc="gap ahead of the target host at that time, > 0 (0 is a collision)"),
         "speed": Key("speed", required=True, check=non_negative, unit="m/s", doc="its constant speed"),
         "host": Key("int", 0, check=non_negative, doc="string position of the host it cuts in front of"),
         "from_lane": Key("int", None, check=non_negative, doc="lane it comes from (default: hosts' lane + 1)"),
@@ -324,7 +340,7 @@ SCHEMA: dict[str, Key] = {
     "speed_sign": Key("tables", [], doc="timed limit changes, written as a SUMO variableSpeedSign", sub={
         "at": Key("float", required=True, check=non_negative, unit="s"),
         "speed": Key("speed", required=True, unit="m/s", doc="new limit; -1 restores the network's"),
-        "edges": Key("list[str]", [], doc="edges it covers (default: the whole main route)"),
+        "edges": Key("list[str]", [], doc="edges it covers, at least one (omit it for the whole main route)"),
     }),
     "event": Key("tables", [], doc="timed host events", sub={
         "at": Key("float", required=True, check=non_negative, unit="s"),
@@ -368,8 +384,9 @@ SCHEMA: dict[str, Key] = {
 
 VARIANT_KEYS: dict[str, Key] = {
     "controller": Key("str", None, choices=CONTROLLERS,
-                      doc=f"{', '.join(CONTROLLERS)}: every block's controller (required unless every "
-                          "hosts.block names one)"),
+                      doc=f"{', '.join(CONTROLLERS)}: the controller of every block that names none (required "
+                          "unless every hosts.block names one; a block's own controller is changed by block.N or "
+                          "by_controller, not by this key)"),
     "vehicle": Key("str", None, choices=tuple(PRESETS), doc="override the hosts' vehicle preset"),
     "plant": Key("str", None, choices=PLANTS, doc="override the hosts' plant"),
     "params": Key("dict", {}, doc="ControllerParams overrides, e.g. {time_headway = 1.2}"),
@@ -579,8 +596,15 @@ def load(path: str | Path) -> Scenario:
 
 def _read_text(path: Path) -> str:
     """The file as text: UTF-8 (a UTF-8 byte-order mark is allowed); anything else is one clear error."""
+    problem = file_problem(path, MAX_SCENARIO_BYTES, "scenario file")
+    if problem:  # checked before the file is opened: /dev/zero, a FIFO, a folder, a 1 GB file
+        raise ScenarioError(path, "", f"cannot read: {problem}")
     try:
-        data = path.read_bytes()
+        with open(path, "rb") as fh:  # at most one byte past the limit, should the file grow meanwhile
+            data = fh.read(MAX_SCENARIO_BYTES + 1)
+        if len(data) > MAX_SCENARIO_BYTES:
+            raise ScenarioError(path, "", f"cannot read: it is larger than any scenario file "
+                                          f"({MAX_SCENARIO_BYTES // 2**20} MiB at most)")
     except OSError as e:
         raise ScenarioError(path, "", f"cannot read: {e.strerror or e}") from None
     for bom, name in ((codecs.BOM_UTF32_LE, "UTF-32"), (codecs.BOM_UTF32_BE, "UTF-32"),
@@ -608,6 +632,8 @@ def _parse(path: Path, text: str) -> dict[str, Any]:
         raise ScenarioError(path, "", f"not valid TOML: {e}") from None
     except RecursionError:
         raise ScenarioError(path, "", "not valid TOML: nested too deeply") from None
+    except ValueError as e:  # an integer literal of more than 4300 digits (sys.get_int_max_str_digits)
+        raise ScenarioError(path, "", f"not valid TOML: {str(e).split(';')[0]}") from None
 
 
 def _kmh_hint(section: Any, name: str, v: float) -> str:
@@ -712,9 +738,14 @@ def from_dict(doc: dict[str, Any], path: Path) -> Scenario:
         if t >= duration:
             val.fail(key, f"is {t:g} s, not before the end of the run at t = {duration:g} s (scenario.duration)")
 
+    if sc["warm_up"] is not None and sc["warm_up"] >= duration:
+        val.fail("scenario.warm_up", f"is {sc['warm_up']:g} s, not below scenario.duration = {duration:g} s: the "
+                                     "summary's extremes would skip the whole run")
+
     lead = None
     if d["lead"] is not None:
         lead = _lead(val, d["lead"], _section(doc, "lead"), sc, path, before_end)
+        _check_lead_speeds(val, lead, d["lead"], _section(doc, "lead"), sc)
         lv = lead.v0
         if lv > PLAUSIBLE_SPEED:
             val.fail("lead.speed", f"{lv:g} m/s ({lv * 3.6:g} km/h) is faster than cosim's SUMO vehicles "
@@ -749,9 +780,12 @@ def from_dict(doc: dict[str, Any], path: Path) -> Scenario:
 
     zones = []
     for i, z in enumerate(d["speed_zone"]):
+        if z["end"] - z["start"] < MIN_ZONE_LENGTH:
+            val.fail(f"speed_zone[{i}].end", f"is {z['end']:g} m, must be at least {MIN_ZONE_LENGTH:g} m after "
+                                             f"start = {z['start']:g} m")
         try:
             zones.append(SpeedZone(z["start"], z["end"], z["speed"]))
-        except NetworkError as e:
+        except NetworkError as e:  # a backstop: the checks above and the keys' own say it with plain values
             val.fail(f"speed_zone[{i}]", str(e))
     zs = sorted(zones, key=lambda z: z.start)
     for a, b in zip(zs, zs[1:]):
@@ -760,6 +794,9 @@ def from_dict(doc: dict[str, Any], path: Path) -> Scenario:
 
     signs = []
     for i, s in enumerate(d["speed_sign"]):
+        if not s["edges"] and "edges" in (_section(doc, "speed_sign", i) or {}):
+            val.fail(f"speed_sign[{i}].edges", "is empty: name at least one edge, or omit edges for the whole "
+                                               "main route")
         if s["speed"] <= 0 and s["speed"] != -1 and s["speed"] * 3.6 != -1:
             val.fail(f"speed_sign[{i}].speed", "must be > 0, or -1 to restore the network's limit")
         before_end(f"speed_sign[{i}].at", s["at"])
@@ -779,11 +816,11 @@ def from_dict(doc: dict[str, Any], path: Path) -> Scenario:
     for i, f in enumerate(d["traffic"]["route_files"]):
         try:
             p = (base / f).resolve()
-            found = p.is_file()
         except (OSError, ValueError) as e:
             val.fail(f"traffic.route_files[{i}]", f"not a usable path: {e}")
-        if not found:
-            val.fail(f"traffic.route_files[{i}]", f"no such file: {p}")
+        problem = file_problem(p, None)  # SUMO reads it (no size limit: a day of demand is large)
+        if problem:
+            val.fail(f"traffic.route_files[{i}]", f"{problem}: {p}")
         route_files.append(p)
     if d["traffic"]["wheel_route_files"]:
         from ..sumo.networks import sumo_home
@@ -831,7 +868,8 @@ def from_dict(doc: dict[str, Any], path: Path) -> Scenario:
                       "fault": [{k: x for k, x in dataclasses.asdict(f).items() if k in _fault_given(f)}
                                 for f in sensors.faults]}
     raw["driver"] = {"takeover": driver.enabled, "reaction_time": driver.reaction_time}
-    raw["variants"] = {v.name: _variant_raw(v) for v in variants}
+    block_named = bool(hosts["block"]) and hosts["block"][0]["controller"] is not None
+    raw["variants"] = {v.name: _variant_raw(v, block_named) for v in variants}
     if lead is not None:
         raw["lead"] = {**d["lead"], "gap": lead.gap}
         if len({lead.gap_of(v) for v in variants}) > 1:  # a default per variant: written back as a default
@@ -1024,8 +1062,58 @@ def _lead(val: Validator, ld: dict, given: Any, sc: dict, path: Path, before_end
     return Lead(profile, ld["gap"], ld["length"], kind)
 
 
+def _speed_key(given: Any, name: str) -> str:
+    """`name`, or `name_kmh` when the document table `given` holds that form."""
+    return f"{name}_kmh" if isinstance(given, dict) and f"{name}_kmh" in given and name not in given else name
+
+
+# points at which a lead input other than the ramps is sampled for its fastest speed: the step grid
+# of the run, thinned to at most this many points (a 10^8-step run is not sampled whole)
+_SPEED_SAMPLES = 1_000_000
+
+
+def _check_lead_speeds(val: Validator, lead: Lead, ld: dict, given: Any, sc: dict) -> None:
+    """Every speed the lead is given or reaches is at most MAX_VEHICLE_SPEED (cosim's SUMO vehicle
+    types' maxSpeed): lead.speed, each profile phase, the input's speeds, a trace's values."""
+    def over(key: str, v: float, what: str = "") -> None:
+        hint = f"; did you mean {key.rsplit('.', 1)[-1]}_kmh = {v:g}?" if key.endswith("speed") and not what else ""
+        val.fail(key, f"{what}{v:g} m/s ({v * 3.6:g} km/h) is faster than cosim's SUMO vehicles drive "
+                      f"({MAX_VEHICLE_SPEED:g} m/s, {MAX_VEHICLE_SPEED * 3.6:g} km/h){hint}")
+
+    given = given if isinstance(given, dict) else {}
+    if lead.kind == "ramps":
+        phases = given.get("profile") if isinstance(given.get("profile"), list) else []
+        for i, ph in enumerate(lead.profile.phases):
+            if ph.speed > MAX_VEHICLE_SPEED:
+                over(f"lead.profile[{i}].{_speed_key(phases[i] if i < len(phases) else None, 'speed')}", ph.speed)
+        return
+    inp, gin = ld["input"], given.get("input") or {}
+    if lead.kind in ("sinusoid", "chirp") and inp["mean"] + inp["amplitude"] > MAX_VEHICLE_SPEED:
+        over(f"lead.input.{_speed_key(gin, 'amplitude')}", inp["mean"] + inp["amplitude"], "mean + amplitude = ")
+    for k in ("speed", "speed0", "speed1", "v0"):
+        if inp.get(k) is not None and inp[k] > MAX_VEHICLE_SPEED:
+            over(f"lead.input.{_speed_key(gin, k)}", inp[k])
+    prof = lead.profile
+    if isinstance(prof, Trace) and prof.kind == "speed":
+        y = np.asarray(prof.values)
+        if y.max() > MAX_VEHICLE_SPEED:
+            row = int(np.argmax(y > MAX_VEHICLE_SPEED))
+            over("lead.input.value_column", float(y[row]), f"row {row} of the trace: ")
+    n = int(round(sc["duration"] / sc["step"]))  # steps of the run
+    factor = max(1, math.ceil(n / _SPEED_SAMPLES))
+    dt = sc["step"] * factor
+    v = np.asarray(prof.sample(dt, -(-n // factor)), dtype=float)
+    if v.size and v.max() > MAX_VEHICLE_SPEED:
+        k = int(np.argmax(v > MAX_VEHICLE_SPEED))
+        key = "lead.input.value_column" if isinstance(prof, Trace) else "lead.input"
+        over(key, float(v[k]), f"at t = {k * dt:g} s the lead's speed ")
+
+
 def _trace_file(f: str, path: Path) -> Path:
-    return (path.parent / f).resolve()
+    try:
+        return (path.parent / f).resolve()
+    except (OSError, ValueError):  # a NUL byte in the name, a symlink loop: file_problem says which
+        return path.parent / f
 
 
 def _trace(val: Validator, args: dict, path: Path) -> Trace:
@@ -1037,12 +1125,9 @@ def _trace(val: Validator, args: dict, path: Path) -> Trace:
     if units[0] not in TIME_UNITS:
         val.fail("lead.input.units", f"time unit {units[0]!r} must be one of {', '.join(TIME_UNITS)}")
     f = _trace_file(args["file"], path)
-    try:
-        found = f.is_file()
-    except (OSError, ValueError):
-        found = False
-    if not found:
-        val.fail("lead.input.file", f"no such file: {f}")
+    problem = file_problem(f, MAX_TRACE_BYTES, "lead trace")
+    if problem:
+        val.fail("lead.input.file", f"{problem}: {f}")
     try:
         return load_trace(f, args["time_column"], args["value_column"], quantity, units, v0=args.get("v0"),
                           t0=args.get("t0"))
@@ -1159,8 +1244,8 @@ def _model_tables(val: Validator, controller: str, sumo: dict, cacc: dict, keys:
                 val.fail(at, f"a {name} table is for {blocks}, not {controller}")
             if k not in names:
                 val.fail(at, f"{unknown}{did_you_mean(k, names)}; allowed: {', '.join(names)}")
-            if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
-                val.fail(at, f"must be a finite number, got {excerpt(x)}")
+            if isinstance(x, bool) or not isinstance(x, (int, float)) or not _finite(x):
+                val.fail(at, f"must be a finite number, got {plain(x) if isinstance(x, (int, float)) else excerpt(x)}")
 
 
 def _variants(val: Validator, data: dict, hosts: dict, v2v: dict | None = None, step: float = 0.1) -> tuple[Variant, ...]:
@@ -1185,7 +1270,7 @@ def _variants(val: Validator, data: dict, hosts: dict, v2v: dict | None = None, 
         channel = ChannelParams(beacon_period=link["beacon_period"], delay=link["delay"], loss=link["loss"])
         per_block = {}
         for idx, ov in v["block"].items():
-            if not (isinstance(idx, str) and idx.isdigit() and int(idx) < len(declared)):
+            if not (isinstance(idx, str) and re.fullmatch(r"[0-9]{1,6}", idx) and int(idx) < len(declared)):
                 val.fail(f"{where}.block.{key_excerpt(idx)}",
                          f"no such block; the string has blocks 0..{len(declared) - 1}")
             per_block[int(idx)] = _block_override(val, ov, f"{where}.block.{idx}")
@@ -1195,11 +1280,20 @@ def _variants(val: Validator, data: dict, hosts: dict, v2v: dict | None = None, 
                 val.fail(f"{where}.by_controller.{key_excerpt(ctrl)}",
                          f"unknown controller; allowed: {', '.join(CONTROLLERS)}")
             per_ctrl[ctrl] = _block_override(val, ov, f"{where}.by_controller.{ctrl}")
+        own = [b["controller"] for b in declared]
+        if hosts["block"] and v["controller"] is not None and None not in own and set(own) != {v["controller"]}:
+            named = ", ".join(f"hosts.block[{i}].controller = {c!r}" for i, c in enumerate(own[:3]))
+            named += ", ..." if len(own) > 3 else ""
+            val.fail(f"{where}.controller", f"{v['controller']!r} applies to no block: every block names its own "
+                                            f"controller ({named}), which the variant's controller "
+                                            "does not override; change one with "
+                                            f"{where}.block.N.controller or by_controller, or drop this key")
         blocks, start = [], 0
         for i, b in enumerate(declared):
             bw = f"hosts.block[{i}]" if hosts["block"] else "hosts"
-            # declared block < the variant's own keys < by_controller < block.<i>
-            controller = v["controller"] or b["controller"]
+            # declared block < the variant's own keys < by_controller < block.<i>; except the controller: a
+            # block's own controller wins over the variant's (which is the default of the blocks naming none)
+            controller = b["controller"] or v["controller"]
             if controller is None:
                 val.fail(f"{where}.controller", f"is required: {bw} names no controller")
             keys = {"set_speed": f"{bw}.set_speed" if b["set_speed"] is not None else "hosts.set_speed",
@@ -1264,6 +1358,14 @@ def _variants(val: Validator, data: dict, hosts: dict, v2v: dict | None = None, 
 _BLOCK_OVERRIDE_KEYS = {"controller", "vehicle", "plant", "tau", "set_speed", "params", "sumo", "cacc"}
 
 
+def _finite(x: int | float) -> bool:
+    """x is a finite number (an integer beyond the largest float is not)."""
+    try:
+        return math.isfinite(x)
+    except OverflowError:
+        return False
+
+
 def _block_override(val: Validator, data: Any, where: str) -> dict[str, Any]:
     """A variant's override of one block (or of every block of a controller), validated."""
     keys = {k: v for k, v in _block_keys().items() if k in _BLOCK_OVERRIDE_KEYS}
@@ -1272,7 +1374,9 @@ def _block_override(val: Validator, data: Any, where: str) -> dict[str, Any]:
     return ov
 
 
-def _variant_raw(v: Variant) -> dict[str, Any]:
+def _variant_raw(v: Variant, block_named: bool = False) -> dict[str, Any]:
+    """The variant resolved; `block_named`: hosts.block[0] names its own controller (a one-block
+    variant's controller is then written as block.0.controller, which overrides it)."""
     d: dict[str, Any] = {"paper_gains": v.paper_gains, "description": v.description}
     if v.human_hosts:
         d["human_hosts"] = True
@@ -1293,7 +1397,9 @@ def _variant_raw(v: Variant) -> dict[str, Any]:
     if len(v.blocks) == 1:
         b = v.blocks[0]
         d.update({"controller": b.controller, "vehicle": b.vehicle, "plant": b.plant, "params": params(b.params)})
-        if tables(b):
+        if block_named:  # the block's own controller wins over the variant's: override it per block
+            d["block"] = {"0": {"controller": d.pop("controller"), **tables(b)}}
+        elif tables(b):
             d["block"] = {"0": tables(b)}
     else:  # a mixed string: every block resolved
         d["block"] = {str(i): {"controller": b.controller, "vehicle": b.vehicle, "plant": b.plant, "tau": b.tau,

@@ -16,7 +16,8 @@ from typing import Any, Callable
 from ..control.params import ControllerParams
 from ..hosts import EDACC_CONFIGS
 from ..units import G
-from .schema import Validator, did_you_mean, excerpt, key_excerpt
+from .limits import MAX_ACCEL, MAX_DECEL, MAX_RADAR_RANGE, MAX_TIME_CONSTANT, MIN_A_MAX
+from .schema import Validator, did_you_mean, excerpt, key_excerpt, plain
 
 FIELDS = {f.name: f for f in dataclasses.fields(ControllerParams)}
 # the fields `params` takes: the use_* switches follow from the controller
@@ -48,10 +49,16 @@ def check_types(val: Validator, overrides: dict, where: str) -> None:
         what, types = param_type(k)
         if not isinstance(x, types) or (bool not in types and isinstance(x, bool)):
             val.fail(f"{where}.{k}", f"must be {what}, got {type(x).__name__} {excerpt(x)}")
-        if isinstance(x, float) and not math.isfinite(x):
-            val.fail(f"{where}.{k}", f"must be a finite number, got {x}")
-        if isinstance(x, (int, float)) and not isinstance(x, bool) and abs(x) > MAX_MAGNITUDE:
-            val.fail(f"{where}.{k}", f"{x:g} is absurdly large (no parameter exceeds {MAX_MAGNITUDE:g} in SI units)")
+        if isinstance(x, (int, float)) and not isinstance(x, bool):
+            try:
+                f = float(x)
+            except OverflowError:  # an integer literal beyond 1.8e308
+                val.fail(f"{where}.{k}", f"must be a finite number, got {plain(x)} (beyond the largest float, 1.8e308)")
+            if not math.isfinite(f):
+                val.fail(f"{where}.{k}", f"must be a finite number, got {plain(x)}")
+            if abs(f) > MAX_MAGNITUDE:
+                val.fail(f"{where}.{k}", f"{plain(x)} is absurdly large (no parameter exceeds {MAX_MAGNITUDE:g} in "
+                                         "SI units)")
 
 
 @dataclass(frozen=True)
@@ -71,6 +78,11 @@ def _gt0(name: str, unit: str) -> Rule:
 
 def _ge0(name: str, unit: str) -> Rule:
     return Rule(name, lambda p: p[name] >= 0, f"must be >= 0 {unit}, got {{{name}!r}}")
+
+
+def _at_most(name: str, hi: float, unit: str, why: str) -> Rule:
+    return Rule(name, lambda p: p[name] is None or p[name] <= hi,
+                f"must be <= {hi:.3g} {unit} ({why}), got {{{name}!r}}")
 
 
 RANGES: tuple[Rule, ...] = (
@@ -120,6 +132,17 @@ RANGES: tuple[Rule, ...] = (
     Rule("flat_decel", lambda p: p["flat_decel"] <= p["flat_emergency_decel"],
          "must not exceed flat_emergency_decel = {flat_emergency_decel:g} m/s^2, got {flat_decel!r}",
          also=("flat_emergency_decel",)),
+    # physical limits (cosim.scenario.limits: their sources), after the signs above
+    Rule("a_max", lambda p: MIN_A_MAX <= p["a_max"] <= MAX_ACCEL,
+         f"must be between {MIN_A_MAX:g} m/s^2 (below it a car cannot hold its speed up a 1 % grade) and "
+         f"{MAX_ACCEL:.1f} m/s^2 (the tyre limit, 1.2 g), got {{a_max!r}}"),
+    Rule("a_min", lambda p: p["a_min"] >= -MAX_DECEL,
+         f"must be >= -{MAX_DECEL:.1f} m/s^2 (the tyre limit, 1.2 g), got {{a_min!r}}"),
+    *(_at_most(name, MAX_DECEL, "m/s^2", "the tyre limit, 1.2 g")
+      for name in ("max_decel", "comfort_decel", "limit_decel", "flat_decel", "flat_emergency_decel")),
+    _at_most("radar_range", MAX_RADAR_RANGE, "m", "long-range 77 GHz automotive radars see about 250 m"),
+    _at_most("reaction_time", MAX_TIME_CONSTANT, "s", "no car's or driver's delay is that long"),
+    _at_most("actuator_lag", MAX_TIME_CONSTANT, "s", "a car's actuator lag is 0.1-0.6 s"),
 )
 
 PLAUSIBLE: tuple[Rule, ...] = (
@@ -138,17 +161,35 @@ def _blame(rule: Rule, origin: dict[str, str], where: str) -> str:
     return f"{where}.{rule.field}"
 
 
+class _Shown:
+    """A value in a rule's message: `{x!r}` and `{x}` give it as a reader writes it (schema.plain:
+    500, nan, 'lqr'), `{x:g}` formats the number itself."""
+
+    def __init__(self, v: Any):
+        self.v = v
+
+    def __repr__(self) -> str:
+        return plain(self.v)
+
+    def __format__(self, spec: str) -> str:
+        return format(self.v, spec) if spec else plain(self.v)
+
+
+def _message(rule: Rule, p: dict[str, Any]) -> str:
+    return rule.problem.format(**{k: _Shown(v) for k, v in p.items()})
+
+
 def check_ranges(val: Validator, p: dict[str, Any], origin: dict[str, str], where: str) -> None:
     """Fail on the first range rule `p` breaks, naming the key the value came from (`origin`)."""
     for rule in RANGES:
         if not rule.ok(p):
-            val.fail(_blame(rule, origin, where), rule.problem.format(**p))
+            val.fail(_blame(rule, origin, where), _message(rule, p))
 
 
 def check_plausible(val: Validator, p: dict[str, Any], origin: dict[str, str], where: str) -> None:
     for rule in PLAUSIBLE:
         if not rule.ok(p):
-            val.warn(_blame(rule, origin, where), rule.problem.format(**p))
+            val.warn(_blame(rule, origin, where), _message(rule, p))
 
 
 def resolved_values(controller: str, overrides: dict[str, Any], paper_gains: bool) -> dict[str, Any]:

@@ -35,6 +35,29 @@ PLAUSIBLE_SPEED = 70.0
 MAX_SPEED = 300.0  # m/s (1080 km/h): no road vehicle goes faster; a larger speed is an error
 
 
+MAX_INT = 2**53  # the largest integer a float holds exactly; no count, index or seed comes near it
+
+
+def plain(x: Any) -> str:
+    """A number as a reader writes it: 500 (not 500.0), 0.1, nan, inf, an integer of 401 digits
+    as its first digits (never a Python repr such as np.float64(nan))."""
+    if isinstance(x, bool):
+        return "true" if x else "false"
+    if isinstance(x, int):
+        return str(x) if abs(x) < 10**EXCERPT else f"an integer of about {_digits(x)} digits"
+    try:
+        f = float(x)
+    except (TypeError, ValueError, OverflowError):
+        return excerpt(x)
+    s = f"{f:g}"
+    return s if not math.isfinite(f) or float(s) == f else repr(f)
+
+
+def _digits(v: int) -> int:
+    """Decimal digits of an integer, without converting a huge one to a string (4300-digit limit)."""
+    return max(1, math.floor(abs(v).bit_length() * math.log10(2)) + 1)
+
+
 def excerpt(v: Any, limit: int = EXCERPT) -> str:
     """A short repr of `v`: at most `limit` characters, '...' where it was cut."""
     if isinstance(v, str) and len(v) > limit:
@@ -190,12 +213,17 @@ class Validator:
         if kind in ("float", "speed"):
             if isinstance(v, bool) or not isinstance(v, (int, float)):
                 self.fail(path, f"must be a number, got {_type_name(v)} {excerpt(v)}")
-            v = float(v)
+            try:
+                v = float(v)
+            except OverflowError:  # an integer literal beyond 1.8e308, e.g. 1 followed by 400 zeros
+                self.fail(path, f"must be a finite number, got {plain(v)} (beyond the largest float, 1.8e308)")
             if not math.isfinite(v):
-                self.fail(path, f"must be a finite number, got {v}")
+                self.fail(path, f"must be a finite number, got {plain(v)}")
         elif kind == "int":
             if isinstance(v, bool) or not isinstance(v, int):
                 self.fail(path, f"must be an integer, got {_type_name(v)} {excerpt(v)}")
+            if abs(v) > MAX_INT:
+                self.fail(path, f"{plain(v)} is too large an integer (at most 2**53 = {MAX_INT})")
         elif kind == "bool":
             if not isinstance(v, bool):
                 self.fail(path, f"must be true or false, got {_type_name(v)} {excerpt(v)}")
@@ -223,7 +251,7 @@ class Validator:
         if key.check is not None and kind in ("float", "speed", "int"):
             problem = key.check(v)
             if problem:
-                self.fail(path, f"{problem}, got {v!r}")
+                self.fail(path, f"{problem}, got {plain(v)}")
         return v
 
 
