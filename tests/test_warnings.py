@@ -89,8 +89,11 @@ def test_utf8_with_a_byte_order_mark_is_read(tmp_path):
 def test_speed_above_70_m_s_without_kmh_names_the_kmh_form(tmp_path):
     ws = warnings_of(tmp_path, GOOD.replace("set_speed_kmh = 60", "set_speed = 100"), network=False)
     assert "did you mean set_speed_kmh = 100?" in ws["hosts.set_speed"]
-    ws = warnings_of(tmp_path, GOOD + "\n[[lead.profile]]\nat = 1.0\nspeed = 80\n", network=False)
-    assert "speed_kmh = 80" in ws["lead.profile[0].speed"]
+    ws = warnings_of(tmp_path, GOOD + "\n[[speed_zone]]\nstart = 100.0\nend = 200.0\nspeed = 80\n", network=False)
+    assert "speed_kmh = 80" in ws["speed_zone[0].speed"]
+    # a speed the lead drives at is an error above 70 m/s (cosim.scenario.limits), with the same hint
+    with pytest.raises(ScenarioError, match=r"lead.profile\[0\].speed: .*did you mean speed_kmh = 80\?"):
+        warnings_of(tmp_path, GOOD + "\n[[lead.profile]]\nat = 1.0\nspeed = 80\n", network=False)
     # in km/h, or in m/s at a plausible value: no such warning
     assert warnings_of(tmp_path, GOOD.replace("set_speed_kmh = 60", "set_speed = 30"), network=False) == {}
     ws = warnings_of(tmp_path, GOOD.replace("set_speed_kmh = 60", "set_speed_kmh = 260"), network=False)
@@ -161,8 +164,11 @@ def test_radar_shorter_than_the_desired_gap(tmp_path):
 
 
 def test_braking_beyond_tyre_grip(tmp_path):
-    ws = warnings_of(tmp_path, GOOD.replace('controller = "edacc"', 'controller = "edacc"\nparams = {a_min = -15.0}'))
+    ws = warnings_of(tmp_path, GOOD.replace('controller = "edacc"', 'controller = "edacc"\nparams = {a_min = -11.0}'))
     assert "beyond what tyres give" in ws["variants.edacc.params.a_min"]
+    # beyond 1.2 g (sports tyres' limit, cosim.scenario.limits.MAX_DECEL) it is an error
+    with pytest.raises(ScenarioError, match=r"params.a_min: must be >= -11.8 m/s\^2"):
+        warnings_of(tmp_path, GOOD.replace('controller = "edacc"', 'controller = "edacc"\nparams = {a_min = -15.0}'))
 
 
 def test_no_lead_and_a_route_the_hosts_would_leave(tmp_path):
