@@ -348,6 +348,16 @@ SPEED_UNITS = {"m/s": 1.0, "km/h": 1.0 / 3.6}  # to m/s
 ACCEL_UNITS = {"m/s^2": 1.0}  # to m/s^2
 
 
+def _cell(x) -> str:
+    """A CSV cell as a reader wrote it: 'abc' for text, nan or 1e+400 for a number (never np.float64(nan))."""
+    if isinstance(x, str):
+        return repr(x[:40] + ("..." if len(x) > 40 else ""))
+    try:
+        return f"{float(x):g}"
+    except (TypeError, ValueError, OverflowError):
+        return repr(x)[:40]
+
+
 def load_trace(path, time_col: str, value_col: str, kind: str = "speed",
                units: Sequence[str] = ("s", "m/s"), *, v0: float | None = None, t0: float | None = None) -> Trace:
     """A `Trace` from a CSV (.csv, .csv.gz) or parquet (.parquet, .pq) file.
@@ -386,7 +396,7 @@ def load_trace(path, time_col: str, value_col: str, kind: str = "speed",
         x = pd.to_numeric(df[col], errors="coerce").to_numpy(dtype=float)
         bad = np.flatnonzero(~np.isfinite(x))
         if bad.size:
-            raise ValueError(f"{path}: {col}: row {int(bad[0])} is not a finite number ({df[col].iloc[bad[0]]!r})")
+            raise ValueError(f"{path}: {col}: row {int(bad[0])} is not a finite number ({_cell(df[col].iloc[bad[0]])})")
         cols[col] = x
     t = cols[time_col] * TIME_UNITS[t_unit]
     y = cols[value_col] * table[v_unit]
