@@ -47,9 +47,13 @@ controller = "edacc"
 @dataclass(frozen=True)
 class Case:
     id: str
-    data: str | bytes | None  # None: the file does not exist; "DIR": a folder
+    # None: the file does not exist; "DIR": a folder; "FIFO": a named pipe; "SPARSE": a 9 MiB file of zeros
+    data: str | bytes | None
     key: str | None  # the key the line must name (None: a problem of the file itself)
     words: str = ""  # must appear in the problem
+    path: str | None = None  # a fixed path instead of a file written for the case (/dev/zero)
+    # files beside the scenario, by name: text, or "DIR" / "FIFO" / "SPARSE:<bytes>" as for `data`
+    files: tuple[tuple[str, str], ...] = ()
 
 
 def sub(old: str, new: str) -> str:
@@ -66,6 +70,13 @@ def add(text: str) -> str:
     return BASE + "\n" + text + "\n"
 
 
+TRACE = """[lead.input]
+kind = "trace"
+file = "{file}"
+time_column = "t"
+value_column = "v"
+"""
+
 HUGE = "x" * 2_000_000  # 2 MB: the message is as short for 50 MB, which takes 10 s to parse
 
 CASES: list[Case] = [
@@ -79,7 +90,7 @@ CASES: list[Case] = [
     Case("binary", b"\x89PNG\r\n\x1a\n" + bytes(range(128, 256)), None, "not UTF-8"),
     Case("toml-syntax", "[scenario\nname=", None, "not valid TOML"),
     Case("missing-file", None, None, "cannot read"),
-    Case("a-folder", "DIR", None, "cannot read"),
+    Case("a-folder", "DIR", None, "cannot read: is a folder"),
     # --- non-finite numbers -------------------------------------------------------------------------
     Case("duration-inf", sub("duration = 10.0", "duration = inf"), "scenario.duration", "finite"),
     Case("duration-nan", sub("duration = 10.0", "duration = nan"), "scenario.duration", "finite"),
@@ -310,13 +321,106 @@ CASES: list[Case] = [
     Case("penetration-no-demand", add('[traffic]\npenetration = 0.3'), "traffic.penetration", "OSM network"),
     Case("penetration-window-zero", add('[traffic]\npenetration = 0.3\npenetration_window = 0.0'),
          "traffic.penetration_window", "> 0"),
+] + [  # --- valA: the careless-user review of issue 9 -----------------------------------------------------
+    # files that are not regular, or too large, refused before a byte is read (/dev/zero read to 24 GB)
+    Case("dev-zero", "/dev/zero", None, "cannot read: is a character device", path="/dev/zero"),
+    Case("fifo", "FIFO", None, "cannot read: is a FIFO"),
+    Case("oversized", "SPARSE", None, "larger than any scenario file (8.0 MiB at most)"),
+    Case("int-5000-digits", sub("duration = 10.0", "duration = 1" + "0" * 5000), None, "not valid TOML"),
+    Case("trace-a-folder", sub("[lead]\nspeed_kmh = 40", TRACE.format(file="tr-dir")), "lead.input.file",
+         "is a folder, not a file", files=(("tr-dir", "DIR"),)),
+    Case("trace-fifo", sub("[lead]\nspeed_kmh = 40", TRACE.format(file="tr.fifo.csv")), "lead.input.file",
+         "is a FIFO", files=(("tr.fifo.csv", "FIFO"),)),
+    Case("trace-oversized", sub("[lead]\nspeed_kmh = 40", TRACE.format(file="big.csv")), "lead.input.file",
+         "larger than any lead trace", files=(("big.csv", f"SPARSE:{300 * 2**20}"),)),
+    Case("route-file-a-folder", add('[traffic]\nroute_files = ["routes"]'), "traffic.route_files[0]",
+         "is a folder", files=(("routes", "DIR"),)),
+    # integers beyond the largest float: one line, not an OverflowError
+    Case("duration-int-400-zeros", sub("duration = 10.0", "duration = 1" + "0" * 400), "scenario.duration",
+         "must be a finite number"),
+    Case("speed-kmh-int-401-digits", sub("speed_kmh = 36", f"speed_kmh = {10**400}"), "hosts.speed_kmh",
+         "must be a finite number"),
+    Case("param-jerk-huge-int", sub('controller = "edacc"', f'controller = "edacc"\nparams = {{jerk_limit = {10**400}}}'),
+         "variants.edacc.params.jerk_limit", "must be a finite number"),
+    Case("log-every-huge-int", after("[scenario]", f"log_every = {10**400}"), "scenario.log_every",
+         "too large an integer"),
+    Case("sumo-table-huge-int", add(f'[variants.s]\ncontroller = "sumo-acc"\nblock.0.sumo = '
+                                    f'{{gapClosingControlGainSpeed = {10**400}}}'),
+         "variants.s.block.0.sumo.gapClosingControlGainSpeed", "must be a finite number"),
+    Case("block-index-5000-digits", sub('controller = "edacc"', 'controller = "edacc"\nblock.' + "1" * 5000 + " = {}"),
+         "variants.edacc.block.111", "no such block"),
+    # ranges with a physical limit (cosim.scenario.limits)
+    Case("trace-speed-200", sub("[lead]\nspeed_kmh = 40", TRACE.format(file="fast.csv")), "lead.input.value_column",
+         "row 1 of the trace: 200 m/s", files=(("fast.csv", "t,v\n0,10\n1,200\n2,12\n"),)),
+    Case("trace-nan-is-plain", sub("[lead]\nspeed_kmh = 40", TRACE.format(file="nan.csv")), "lead.input.value_column",
+         "row 1 is not a finite number (nan)", files=(("nan.csv", "t,v\n0,10\n1,nan\n2,12\n"),)),
+    Case("phase-speed-200", add("[[lead.profile]]\nat = 1.0\nspeed = 200.0"), "lead.profile[0].speed",
+         "faster than cosim's SUMO vehicles drive (70 m/s"),
+    Case("phase-speed-kmh-300", add("[[lead.profile]]\nat = 1.0\nspeed_kmh = 300"), "lead.profile[0].speed_kmh",
+         "faster than cosim's SUMO vehicles"),
+    Case("sinusoid-peak-above-70", sub("[lead]\nspeed_kmh = 40", "[lead.input]\nkind = 'sinusoid'\nmean = 60.0\n"
+                                       "amplitude = 20.0\nfrequency = 0.1"), "lead.input.amplitude",
+         "mean + amplitude = 80 m/s"),
+    Case("step-speed1-200", sub("[lead]\nspeed_kmh = 40", "[lead.input]\nkind = 'step'\nspeed0 = 10.0\n"
+                                "speed1 = 200.0\nat = 1.0"), "lead.input.speed1", "faster than"),
+    Case("pulse-decel-1000", sub("[lead]\nspeed_kmh = 40", "[lead.input]\nkind = 'pulse'\nspeed = 10.0\n"
+                                 "decel = 1000.0\nduration = 1.0"), "lead.input.decel", "tyre limit"),
+    Case("warm-up-beyond-run", after("[scenario]", "warm_up = 20.0"), "scenario.warm_up",
+         "not below scenario.duration = 10 s"),
+    Case("warm-up-1e300", after("[scenario]", "warm_up = 1e300"), "scenario.warm_up", "not below scenario.duration"),
+    Case("a-max-1e-300", sub('controller = "edacc"', 'controller = "edacc"\nparams = {a_max = 1e-300}'),
+         "variants.edacc.params.a_max", "must be between 0.1 m/s^2"),
+    Case("max-decel-100", sub('controller = "edacc"', 'controller = "edacc"\nparams = {max_decel = 100.0}'),
+         "variants.edacc.params.max_decel", "tyre limit"),
+    Case("hosts-tau-1e6", after("[hosts]", "tau = 1e6"), "hosts.tau", "<= 30 s"),
+    Case("block-tau-1e6", sub("[lead]", "[[hosts.block]]\ncount = 2\ntau = 1e6\n\n[lead]"), "hosts.block[0].tau",
+         "<= 30 s"),
+    Case("radar-range-1e12", after("[hosts]", "radar_range = 1e12"), "hosts.radar_range", "<= 500 m"),
+    Case("param-radar-range-1e4", sub('controller = "edacc"', 'controller = "edacc"\nparams = {radar_range = 1e4}'),
+         "variants.edacc.params.radar_range", "<= 500 m"),
+    Case("ghost-distance-1e9", add("[[sensors.fault]]\nkind = 'ghost'\nat = 1.0\ndistance = 1e9"),
+         "sensors.fault[0].distance", "<= 500 m"),
+    Case("driver-reaction-1e300", add("[driver]\nreaction_time = 1e300"), "driver.reaction_time", "<= 30 s"),
+    Case("param-reaction-1e3", sub('controller = "edacc"', 'controller = "edacc"\nparams = {reaction_time = 1e3}'),
+         "variants.edacc.params.reaction_time", "<= 30 s"),
+    Case("sign-edges-empty", add("[[speed_sign]]\nat = 1.0\nspeed_kmh = 50\nedges = []"), "speed_sign[0].edges",
+         "is empty"),
+    Case("cut-in-gap-zero", add("[[cut_in]]\nat = 5.0\nspeed = 10.0\ngap = 0.0"), "cut_in[0].gap", "must be > 0"),
+    # a variant's controller that would silently override every block's own
+    Case("variant-controller-over-blocks", sub("count = 2\n", "").replace(
+        "[lead]", "[[hosts.block]]\ncount = 1\ncontroller = 'acc'\n[[hosts.block]]\ncount = 1\n"
+                  "controller = 'sumo-acc'\n\n[lead]"), "variants.edacc.controller", "applies to no block"),
+    # plain values in messages, not Python reprs
+    Case("zone-too-short", add("[[speed_zone]]\nstart = 500.0\nend = 500.5\nspeed_kmh = 50"), "speed_zone[0].end",
+         "after start = 500 m"),
 ]
 
 
-def _write(folder: Path, case: Case) -> Path:
-    f = folder / f"{case.id}.toml"
-    if case.data == "DIR":
+def _make(f: Path, data: str) -> None:
+    """A special file: "DIR" a folder, "FIFO" a named pipe, "SPARSE[:n]" n (9 MiB) bytes of zeros, else text."""
+    if data == "DIR":
         f.mkdir()
+    elif data == "FIFO":
+        os.mkfifo(f)
+    elif data.startswith("SPARSE"):
+        with open(f, "wb") as fh:  # sparse: no disk space, but stat gives its size
+            fh.truncate(int(data.partition(":")[2] or 9 * 2**20))
+    else:
+        f.write_text(data, encoding="utf-8")
+
+
+def _write(folder: Path, case: Case) -> Path:
+    if case.path is not None:
+        return Path(case.path)
+    f = folder / f"{case.id}.toml"
+    sub_folder = folder / case.id  # the case's own files, beside a scenario of its own
+    if case.files:
+        sub_folder.mkdir()
+        f = sub_folder / "scenario.toml"
+        for name, data in case.files:
+            _make(sub_folder / name, data)
+    if case.data in ("DIR", "FIFO", "SPARSE"):
+        _make(f, case.data)
     elif isinstance(case.data, bytes):
         f.write_bytes(case.data)
     elif isinstance(case.data, str):
@@ -364,6 +468,7 @@ def test_bad_input_is_one_line_exit_2_nothing_written(outcomes, case):
         if case.key is not None:
             assert problem.startswith(case.key), (case.key, line)
         assert case.words in problem, (case.words, line)
+        assert "np.float64" not in line and "Zone(" not in line, line  # plain values, not Python reprs
         assert p.stdout == ""
     assert not out.exists(), sorted(os.listdir(out))
     assert run.stderr == val.stderr  # validate agrees with run
