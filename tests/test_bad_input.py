@@ -477,3 +477,60 @@ def test_bad_input_is_one_line_exit_2_nothing_written(outcomes, case):
 def test_a_huge_value_is_quoted_as_an_excerpt(outcomes):
     _, _, run, _ = outcomes["value-2MB"]
     assert "xxx..." in run.stderr and len(run.stderr) < 600
+
+
+BLOCKS = BASE.replace("count = 2\n", "").replace("[lead]", """[[hosts.block]]
+count = 1
+controller = 'acc'
+[[hosts.block]]
+count = 1
+controller = 'sumo-acc'
+[[hosts.block]]
+count = 1
+
+[lead]""").replace("duration = 10.0", "duration = 2.0")
+
+
+def test_a_blocks_own_controller_is_what_runs(tmp_path):
+    """docs/scenarios.md: a block's controller defaults to the variant's, so a block that names its own
+    keeps it (issue 9: under [variants.edacc] controller = "edacc" every host ran edacc).  The log's
+    controller column of each string position is the scenario's, and the resolved scenario written
+    next to the results gives the same blocks."""
+    import pandas as pd
+
+    from cosim.scenario.model import load
+
+    f = tmp_path / "blocks.toml"
+    f.write_text(BLOCKS, encoding="utf-8")
+    p = _cosim("run", f, "--out", tmp_path / "out", "--quiet", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr[-2000:]
+    log = pd.read_parquet(tmp_path / "out" / "log.parquet", columns=["role", "string_pos", "controller"])
+    hosts = log[log.role == "host"]
+    assert {pos: set(g.controller) for pos, g in hosts.groupby("string_pos")} == {
+        0: {"acc"}, 1: {"sumo-acc"}, 2: {"edacc"}}  # the third block names none: the variant's
+    resolved = load(tmp_path / "out" / "scenario.toml").variant("edacc")
+    assert [b.controller for b in resolved.blocks] == ["acc", "sumo-acc", "edacc"]
+    # a variant's block.N.controller still changes a block's own
+    over = load_text(tmp_path, BLOCKS.replace('controller = "edacc"', 'controller = "edacc"\nblock.0.controller = "cc"'))
+    assert [b.controller for b in over.variant("edacc").blocks] == ["cc", "sumo-acc", "edacc"]
+
+
+def test_a_variant_controller_no_block_takes_is_refused_not_ignored(tmp_path):
+    from cosim.scenario.schema import ScenarioError
+
+    text = BLOCKS.replace("[[hosts.block]]\ncount = 1\n\n[lead]", "[lead]")  # both blocks name their own
+    with pytest.raises(ScenarioError) as e:
+        load_text(tmp_path, text)
+    assert e.value.key == "variants.edacc.controller" and "applies to no block" in e.value.problem
+    # the variant's controller equal to every block's own overrides nothing: accepted
+    same = text.replace("controller = 'sumo-acc'", "controller = 'acc'").replace('controller = "edacc"',
+                                                                                 'controller = "acc"')
+    assert [b.controller for b in load_text(tmp_path, same).variant("edacc").blocks] == ["acc", "acc"]
+
+
+def load_text(folder: Path, text: str):
+    from cosim.scenario.model import load
+
+    f = folder / "s.toml"
+    f.write_text(text, encoding="utf-8")
+    return load(f)

@@ -1294,8 +1294,6 @@ def _variants(val: Validator, data: dict, hosts: dict, v2v: dict | None = None, 
             # declared block < the variant's own keys < by_controller < block.<i>; except the controller: a
             # block's own controller wins over the variant's (which is the default of the blocks naming none)
             controller = b["controller"] or v["controller"]
-            if controller is None:
-                val.fail(f"{where}.controller", f"is required: {bw} names no controller")
             keys = {"set_speed": f"{bw}.set_speed" if b["set_speed"] is not None else "hosts.set_speed",
                     "tau": f"{bw}.tau" if b["tau"] is not None else "hosts.tau"}
             merged = {"vehicle": v["vehicle"] or b["vehicle"] or hosts["vehicle"],
@@ -1322,6 +1320,8 @@ def _variants(val: Validator, data: dict, hosts: dict, v2v: dict | None = None, 
                     for t in tables:
                         tables[t].update(ov[t])
                         keys.update({f"{t}.{k}": f"{ow}.{t}.{k}" for k in ov[t]})
+            if controller is None:  # neither the block, the variant nor its block.<i> names one
+                val.fail(f"{where}.controller", f"is required: {bw} names no controller")
             given = dict(params)  # the params the scenario gives (before defaults)
             params.setdefault("radar_range", hosts["radar_range"])
             keys.setdefault("params.radar_range", "hosts.radar_range")
