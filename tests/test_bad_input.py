@@ -390,6 +390,14 @@ CASES: list[Case] = [
     Case("variant-controller-over-blocks", sub("count = 2\n", "").replace(
         "[lead]", "[[hosts.block]]\ncount = 1\ncontroller = 'acc'\n[[hosts.block]]\ncount = 1\n"
                   "controller = 'sumo-acc'\n\n[lead]"), "variants.edacc.controller", "applies to no block"),
+    # extremes found by sweeping every number key through 1e308, 1e-308, -1e308, 10**300 (in-process)
+    Case("ring-circumference-1e308", add("[ring]\ncircumference = 1e308"), "ring.circumference", "<= 100000 m"),
+    Case("chirp-duration-1e308", sub("[lead]\nspeed_kmh = 40", "[lead.input]\nkind = 'chirp'\nmean = 10.0\n"
+                                     "amplitude = 2.0\nf0 = 0.1\nf1 = 1.0\nduration = 1e308"), "lead.input.duration",
+         "longer than any run"),
+    Case("beacon-period-1e308", add("[v2v]\nbeacon_period = 1e308"), "v2v.beacon_period", "steps"),
+    Case("step-accel-1e308", sub("[lead]\nspeed_kmh = 40", "[lead.input]\nkind = 'step'\nspeed0 = 10.0\n"
+                                 "speed1 = 2.0\nat = 1.0\naccel = 1e308"), "lead.input.accel", "<= 1e+06 m/s^2"),
     # plain values in messages, not Python reprs
     Case("zone-too-short", add("[[speed_zone]]\nstart = 500.0\nend = 500.5\nspeed_kmh = 50"), "speed_zone[0].end",
          "after start = 500 m"),

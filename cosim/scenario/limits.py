@@ -42,6 +42,18 @@ MAX_TIME_CONSTANT = 30.0
 MAX_RADAR_RANGE = 500.0
 
 
+# m: a ring road's circumference.  Ring studies of stop-and-go waves use 230 m (Sugiyama et al., New
+# J. Phys. 10, 2008) to a few km (Stern et al. 2018: 260 m); cosim builds it with 0.5 shape points per
+# metre (cosim.sumo.ring), 50 000 at 100 km, where a ring of 1e308 m took 12 GB before it was stopped.
+MAX_RING_CIRCUMFERENCE = 100_000.0
+
+
+# m/s^2: a scripted ramp of the lead (a profile phase's or a step's accel).  Above the tyre limit it
+# is no car's motion but a deliberate step (the docs' "e.g. 100 is a step"); 1e6 m/s^2 reaches any
+# speed within 0.1 ms, far inside a step, and keeps accel * t finite (1e308 overflowed to inf).
+MAX_RAMP = 1e6
+
+
 def within(lo: float, hi: float, unit: str, why: str, *, lo_open: bool = True) -> Callable[[Any], str | None]:
     """A Key check: lo < x <= hi (lo <= x <= hi when not lo_open), with the limit's reason."""
     def check(x) -> str | None:
@@ -53,3 +65,4 @@ def within(lo: float, hi: float, unit: str, why: str, *, lo_open: bool = True) -
 TYRE_LIMIT = "the tyre limit, 1.2 g"
 RADAR = "a long-range automotive radar sees about 250 m"
 TIME = "no car's or driver's lag is that long"
+RAMP = "1e6 m/s^2 is already a step within 0.1 ms"

@@ -45,8 +45,8 @@ from ..v2v import ChannelParams
 from ..vehicle.params import PRESETS, preset
 from . import params as cp
 from .files import MAX_SCENARIO_BYTES, MAX_TRACE_BYTES, file_problem
-from .limits import (MAX_ACCEL, MAX_DECEL, MAX_RADAR_RANGE, MAX_TIME_CONSTANT, MAX_VEHICLE_SPEED, RADAR, TIME,
-                     TYRE_LIMIT, within)
+from .limits import (MAX_ACCEL, MAX_DECEL, MAX_RADAR_RANGE, MAX_RING_CIRCUMFERENCE, MAX_TIME_CONSTANT, MAX_VEHICLE_SPEED,
+                     MAX_RAMP, RADAR, RAMP, TIME, TYRE_LIMIT, within)
 from .names import name_problem
 from .schema import (
     PLAUSIBLE_SPEED,
@@ -93,8 +93,8 @@ def _phase_keys() -> dict[str, Key]:
     return {
         "at": Key("float", required=True, check=non_negative, unit="s", doc="when the ramp starts"),
         "speed": Key("speed", required=True, check=non_negative, unit="m/s", doc="target speed"),
-        "accel": Key("float", 1.0, check=positive, unit="m/s^2",
-                     doc="ramp rate towards the target (finite; a large value, e.g. 100, is a step)"),
+        "accel": Key("float", 1.0, check=within(0, MAX_RAMP, "m/s^2", RAMP), unit="m/s^2",
+                     doc=f"ramp rate towards the target, (0, {MAX_RAMP:g}] (a large value, e.g. 100, is a step)"),
     }
 
 
@@ -126,7 +126,8 @@ def _input_keys() -> dict[str, Key]:
                                                "(default 0: stay low)"),
         "speed0": Key("speed", None, check=non_negative, unit="m/s", doc="step: speed before"),
         "speed1": Key("speed", None, check=non_negative, unit="m/s", doc="step: speed after"),
-        "accel": Key("float", None, check=positive, unit="m/s^2", doc="step: ramp rate (default: an exact step)"),
+        "accel": Key("float", None, check=within(0, MAX_RAMP, "m/s^2", RAMP), unit="m/s^2",
+                     doc=f"step: ramp rate, (0, {MAX_RAMP:g}] (default: an exact step)"),
         "file": Key("str", None, doc="trace: CSV (.csv, .csv.gz) or parquet file, relative to the scenario file"),
         "time_column": Key("str", None, doc="trace: column of times"),
         "value_column": Key("str", None, doc="trace: column of speeds or accelerations"),
@@ -189,8 +190,10 @@ def _ring_keys() -> dict[str, Key]:
     """[ring]: the ring road and its human cars (scenario.network = "ring"; docs/ring.md)."""
     models = ", ".join(HUMAN_MODELS)
     return {
-        "circumference": Key("float", RING_DEFAULT_CIRCUMFERENCE, check=positive, unit="m",
-                             doc="length of the ring (230 m: Sugiyama et al. 2008)"),
+        "circumference": Key("float", RING_DEFAULT_CIRCUMFERENCE,
+                             check=within(0, MAX_RING_CIRCUMFERENCE, "m", "a ring study's road is 230 m to a few km"),
+                             unit="m", doc=f"length of the ring, (0, {MAX_RING_CIRCUMFERENCE:g}] (230 m: Sugiyama et "
+                                           "al. 2008)"),
         "lanes": Key("int", 1, check=int_range(1, MAX_LANES), doc="lanes of the ring"),
         "vehicles": Key("int", 22, check=int_range(1, MAX_HOSTS),
                         doc="cars on each lane, the hosts included (they replace human cars on hosts.lane)"),
@@ -1042,6 +1045,10 @@ def _lead(val: Validator, ld: dict, given: Any, sc: dict, path: Path, before_end
     if kind == "sinusoid" and inp["frequency"] >= 0.5 / sc["step"]:
         val.fail("lead.input.frequency", f"{inp['frequency']:g} Hz is not below the Nyquist frequency "
                                          f"{0.5 / sc['step']:g} Hz of the step {sc['step']:g} s")
+    longest = MAX_STEPS * sc["step"]  # s, the longest run validation allows at this step
+    if kind in ("chirp", "pulse") and inp["duration"] is not None and inp["duration"] > longest:
+        val.fail("lead.input.duration", f"is {inp['duration']:g} s, longer than any run at a step of "
+                                        f"{sc['step']:g} s ({MAX_STEPS:.0e} steps, {longest:g} s)")
     if kind == "chirp":
         for k in ("f0", "f1"):
             if inp[k] >= 0.5 / sc["step"]:
@@ -1102,7 +1109,8 @@ def _check_lead_speeds(val: Validator, lead: Lead, ld: dict, given: Any, sc: dic
     n = int(round(sc["duration"] / sc["step"]))  # steps of the run
     factor = max(1, math.ceil(n / _SPEED_SAMPLES))
     dt = sc["step"] * factor
-    v = np.asarray(prof.sample(dt, -(-n // factor)), dtype=float)
+    with np.errstate(all="ignore"):  # a ramp of 1e308 m/s^2 is an exact step (its overflow is harmless)
+        v = np.asarray(prof.sample(dt, -(-n // factor)), dtype=float)
     if v.size and v.max() > MAX_VEHICLE_SPEED:
         k = int(np.argmax(v > MAX_VEHICLE_SPEED))
         key = "lead.input.value_column" if isinstance(prof, Trace) else "lead.input"
@@ -1224,6 +1232,9 @@ def _v2v(val: Validator, base: dict, over: Any, where: str, step: float) -> dict
     out = {**base, **{k: given[k] for k in over}}
     src = {k: (f"{where}.{k}" if k in over else f"v2v.{k}") for k in out}
     n = out["beacon_period"] / step
+    if n > MAX_STEPS:
+        val.fail(src["beacon_period"], f"{out['beacon_period']:g} s is more steps of {step:g} s than any run has "
+                                       f"({MAX_STEPS:.0e})")
     if abs(n - round(n)) > 1e-6 or round(n) < 1:
         val.fail(src["beacon_period"], f"{out['beacon_period']:g} s must be a whole number of steps of {step:g} s")
     return out
