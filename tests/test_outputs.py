@@ -385,7 +385,7 @@ def test_shipped_scenarios_by_name(tmp_path):
     p = cosim("validate", "ring", cwd=tmp_path)
     assert p.returncode == 0 and "scenario 'ring'" in p.stdout, p.stderr
     (tmp_path / "mine").mkdir()  # a folder that is no shipped name: the loader's one line
-    refused(cosim("validate", "mine", cwd=tmp_path), "Is a directory")
+    refused(cosim("validate", "mine", cwd=tmp_path), "cannot read: is a folder")
 
 
 @pytest.fixture
