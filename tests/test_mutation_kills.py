@@ -135,6 +135,11 @@ CONTROLLER_BOUNDS = [
     ("radar_range", 0.0, 1e-6),
     ("actuator_lag", -1e-6, 0.0),
     ("jerk_limit", 0.0, 1e-6),
+    ("leader_accel_filter", -1e-6, 0.0),
+    ("leader_accel_bound", 0.0, 1e-6),
+    ("cutin_recovery_rate", 0.0, 1e-6),
+    ("cutin_gap_jump", 0.0, 1e-6),
+    ("cutin_closing_tol", -1e-6, 0.0),
 ]
 
 
@@ -144,8 +149,36 @@ def test_controller_parameter_ranges_and_messages(name, bad, good):
     the nearest value inside it is accepted (the boundary is where the docstring puts it)."""
     with pytest.raises(ValueError, match=name) as err:
         ControllerParams(**{name: bad})
-    assert "\n" not in str(err.value)
+    want = "jerk_limit must be positive" if name == "jerk_limit" else f"controller parameter {name} = {bad!r} is out of range"
+    assert str(err.value) == want
     assert getattr(ControllerParams(**{name: good}), name) == good
+
+
+def test_controller_parameter_type_message_and_the_small_standstill_gap():
+    with pytest.raises(ValueError) as err:
+        ControllerParams(time_headway="fast")
+    assert str(err.value).startswith("controller parameter time_headway = 'fast': expected ")
+    # min_gap_floor must stay below a standstill gap under 1 m too (the 1e-9 is only for a 0 m gap)
+    with pytest.raises(ValueError, match="min_gap_floor"):
+        ControllerParams(standstill_gap=0.5, min_gap_floor=0.7)
+    assert ControllerParams(standstill_gap=0.5, min_gap_floor=0.4).min_gap_floor == 0.4
+
+
+def test_gearbox_checks_and_their_messages():
+    from cosim.vehicle.params import Gearbox
+
+    pos = "gearbox: ratios and final drive must be positive"
+    for kw in ({"ratios": ()}, {"ratios": (3.0, 0.0)}, {"ratios": (3.0, -1.0)}, {"ratios": (3.0,), "final_drive": 0.0}):
+        with pytest.raises(ValueError) as err:
+            Gearbox(**{"final_drive": 3.5, **kw})
+        assert str(err.value) == pos
+    fall = "gearbox: ratios must fall from first gear to top gear"
+    for ratios in ((3.0, 3.0), (3.0, 3.5), (3.0, 2.0, 2.5)):
+        with pytest.raises(ValueError) as err:
+            Gearbox(ratios=ratios, final_drive=3.5)
+        assert str(err.value) == fall
+    assert Gearbox(ratios=(3.0,), final_drive=0.5).final_drive == 0.5  # any positive axle ratio
+    assert Gearbox(ratios=(1e-3,), final_drive=3.5).n_gears == 1
 
 
 def test_min_gap_floor_may_be_anything_non_negative_without_a_standstill_gap():
@@ -1361,3 +1394,31 @@ def test_inverse_map_equals_the_kernel_on_flat_and_fine_throttle_steps():
     want = np.array([kernels.throttle_for(m.throttle, m.speed, m.torque, m._dspeed, t, s) for t, s in zip(tq, sp)])
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
     assert np.all(np.isfinite(got)) and set(np.round(got, 12).tolist()) >= {0.0, 0.2, 1.0}
+
+
+def test_engine_map_checks_and_their_messages():
+    from cosim.vehicle.engine import EngineMap
+
+    w, th = np.array([50.0, 100.0, 200.0]), np.array([0.0, 0.5, 1.0])
+    tq = np.array([[-10.0, -12.0, -15.0], [50.0, 60.0, 40.0], [100.0, 120.0, 90.0]])
+
+    def refused(msg, **kw):
+        args = {"throttle": th, "speed": w, "torque": tq, "idle_speed": 80.0, "max_speed": 200.0, "source": "t", **kw}
+        with pytest.raises(ValueError) as err:
+            EngineMap(**args)
+        assert str(err.value) == msg
+
+    refused("engine map: torque must have shape (throttle, speed) = (3, 3), got (3, 2)", torque=tq[:, :2])
+    refused("engine map: torque must have shape (throttle, speed) = (3, 3), got (3,)", throttle=th, torque=tq[0])
+    refused("engine map: torque must have shape (throttle, speed) = (3, 3), got (3, 3)", throttle=np.array([[0.0, 0.5, 1.0]]))
+    refused("engine map: torque must have shape (throttle, speed) = (3, 3), got (3, 3)", speed=np.array([[50.0, 100.0, 200.0]]))
+    rise = "engine map: throttle points must rise strictly from 0 to 1"
+    refused(rise, throttle=np.array([0.1, 0.5, 1.0]))
+    refused(rise, throttle=np.array([0.0, 0.5, 0.9]))
+    refused(rise, throttle=np.array([0.0, 1.0, 1.0]))
+    refused("engine map: speed points must rise strictly", speed=np.array([50.0, 50.0, 200.0]))
+    refused("engine map: torque must not fall as throttle rises (the inverse map needs it)",
+            torque=tq[[0, 2, 1]])
+    m = EngineMap([0.0, 0.5, 1.0], [50, 100, 200], tq.tolist(), 80.0, 200.0, "lists")  # lists and integers
+    assert m.throttle.dtype == m.speed.dtype == m.torque.dtype == np.float64 and m._dspeed == 0.0
+    assert EngineMap(th, np.array([50.0, 100.0, 150.0]), tq, 80.0, 150.0, "u")._dspeed == 50.0
