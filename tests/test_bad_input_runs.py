@@ -268,8 +268,11 @@ def _start_slow_dry_start(tmp_path: Path, command: str = "validate") -> tuple[su
     f.write_text(add('[sumo]\nextra_args = ["--weight-files", "fifo.xml"]'), encoding="utf-8")
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     args = [command, str(f)] + (["--out", str(tmp_path / "out")] if command == "run" else [])
+    # SIGINT restored in the child: a shell's background job (a CI runner's) starts with it ignored, and an
+    # ignored signal stays ignored across exec, so cosim would never see the Ctrl-C this test sends
     proc = subprocess.Popen([sys.executable, "-m", "cosim", *args], cwd=tmp_path, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline:
         for c in _children(proc.pid):
