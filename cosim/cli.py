@@ -333,30 +333,22 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_INTERRUPTED
 
 
-class _NoCoverage:
-    """A meta-path finder that keeps the coverage package out of the `cosim` command.  Where it is
-    installed (a developer's environment; cosim does not depend on it), numba's import loads it
-    (numba.misc.coverage_support, to report the lines of compiled code to a running measurement):
-    0.04 s of every run's start-up, measured, for nothing when no measurement runs."""
-
-    def find_spec(self, name, path=None, target=None):
-        if name == "coverage" or name.startswith("coverage."):
-            raise ModuleNotFoundError(f"No module named {name!r} (not loaded by the cosim command)", name=name)
-        return None
-
-
 def entry() -> None:
     """The `cosim` command (and `python -m cosim`): :func:`main`, then the process ends without the
     interpreter's teardown.  Freeing every module of numpy, pyarrow, numba and llvmlite one by one
     took 0.13-0.18 s of each run's wall time (benchmarks/README.md, fourth session), after every
     result was written and closed.  The atexit handlers still run, and stdout and stderr are
     flushed; only the module teardown and the final garbage collection are skipped.  The coverage
-    package is not imported (:class:`_NoCoverage`)."""
+    package is not imported (below)."""
     import atexit
     import os
 
     if "coverage" not in sys.modules:  # not run under a coverage measurement (it has imported coverage)
-        sys.meta_path.insert(0, _NoCoverage())
+        # where coverage is installed (a developer's environment; cosim does not depend on it), numba's
+        # import loads it to report compiled lines to a running measurement: 0.04 s of every run, measured
+        from .refuse import RefuseImport
+
+        sys.meta_path.insert(0, RefuseImport("coverage", "(not loaded by the cosim command)"))
     try:
         rc = main()
     except BrokenPipeError:  # stdout's reader left (cosim scenarios | head): say nothing more there

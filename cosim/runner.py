@@ -107,15 +107,6 @@ def warm_kernels(sc: Scenario, names: Sequence[str]) -> None:
         _warm(sc, names)
 
 
-class _RefuseScipy:
-    """A meta-path finder that lets no scipy.linalg module be imported (see _scipy_deferred)."""
-
-    def find_spec(self, name, path=None, target=None):
-        if name == "scipy.linalg" or name.startswith("scipy.linalg."):
-            raise ModuleNotFoundError(f"{name} is deferred while numba loads cosim's kernels", name=name)
-        return None
-
-
 @contextmanager
 def _scipy_deferred():
     """Load numba without its BLAS probe.  When numba loads its array registries (at the first
@@ -131,7 +122,9 @@ def _scipy_deferred():
     if "scipy.linalg" in sys.modules or "numba.np.arraymath" in sys.modules:
         yield
         return
-    finder = _RefuseScipy()
+    from .refuse import RefuseImport
+
+    finder = RefuseImport("scipy.linalg", "is deferred while numba loads cosim's kernels")
     sys.meta_path.insert(0, finder)
     try:
         yield

@@ -139,7 +139,7 @@ def test_the_cosim_command_exits_with_main_s_code_and_flushes(tmp_path):
 
 @pytest.mark.skipif(importlib.util.find_spec("coverage") is None, reason="coverage is not installed here")
 def test_the_cosim_command_does_not_import_coverage(tmp_path):
-    # cosim.cli._NoCoverage: numba's import would load it (0.04 s of every run) where it is installed
+    # cosim.cli.entry keeps coverage out: numba's import would load it (0.04 s of every run) where it is installed
     code = ("import atexit, sys\n"
             "from cosim import cli\n"
             "atexit.register(lambda: print('coverage' in sys.modules, 'numba' in sys.modules, flush=True))\n"

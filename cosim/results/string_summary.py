@@ -44,8 +44,6 @@ MIN_STRING_HOSTS = 2
 MIN_SETTLE = 10.0  # s: the sinusoid's estimate starts at least this long after its start
 
 
-_column = numeric  # the names this module has always used
-_labels = labels
 
 
 def _read(path: Path):
@@ -65,13 +63,13 @@ def _read(path: Path):
     tb = pf.read(columns=[c for c in COLUMNS if c in have])
     if tb.num_rows == 0:
         return None
-    vcode, vwords = _labels(tb, "vehicle")
+    vcode, vwords = labels(tb, "vehicle")
     if len(vwords) < 2:
         return None
-    if "variant" in have and len(set(_labels(tb, "variant")[1])) > 1:
+    if "variant" in have and len(set(labels(tb, "variant")[1])) > 1:
         raise ValueError("the log holds more than one variant")
-    t_all = _column(tb, "t")
-    pos = _column(tb, "string_pos")
+    t_all = numeric(tb, "t")
+    pos = numeric(tb, "string_pos")
     member = pos >= 0
     if not member.any():
         raise ValueError("the log has no vehicle with string_pos >= 0 (no string)")
@@ -79,13 +77,13 @@ def _read(path: Path):
     mcodes = np.unique(vcode[member])
     smallest = np.array([pos[member & (vcode == c)].min() for c in mcodes])
     vehicles = [int(c) for c in mcodes[np.argsort(smallest, kind="stable")]]
-    rcode, rwords = _labels(tb, "role")
+    rcode, rwords = labels(tb, "role")
     lead_codes = np.unique(vcode[rcode == rwords.index("lead")]) if "lead" in rwords else np.empty(0, int)
     lead = None
     if lead_codes.size == 1:
         lead = int(lead_codes[0])
     elif lead_codes.size > 1 and "leader" in have:
-        lcode, lwords = _labels(tb, "leader")
+        lcode, lwords = labels(tb, "leader")
         names = [vwords[c] for c in lead_codes]
         seen = [lwords[c] for c in lcode[member & (vcode == vehicles[0])] if lwords[c] in names]
         if seen:
@@ -107,7 +105,7 @@ def _read(path: Path):
     def grid(name: str):
         g = np.full((len(vehicles), t.size), np.nan)
         if name in tb.column_names:
-            g.reshape(-1)[cell] = _column(tb, name)[keep]
+            g.reshape(-1)[cell] = numeric(tb, name)[keep]
         return g
 
     dts = np.diff(t)
