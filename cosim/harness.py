@@ -143,6 +143,10 @@ def simulate(run: StringRun) -> dict[str, np.ndarray]:
         gap_true = x[:-1] - lengths[:-1] - x[1:]
         seen = gap_true <= radar
         v_lim, nxt, dist = limits.at(x)
+        # read-only, as the bridge's snapshot hands out its lane limits (cosim/sumo/sensing.py): numba
+        # compiles a kernel once per argument type, so the runner's warm-up (this harness) then loads the
+        # very kernel each worker calls, instead of each worker loading another one from the disk cache
+        v_lim.flags.writeable = nxt.flags.writeable = False
         lead = Others(vehicle=lead_id, role=lead_role, v=v[:1], x=x[:1] - x0[:1], edge=lead_edge, lane=lane1,
                       gap=nan1, leader=none1, v_leader=nan1, v_limit=v_lim[:1])
         snap = Snapshot(t=t, v=v[1:], gap=np.where(seen, gap_true, np.inf), leader=np.where(seen, names[:-1], empty),

@@ -1,0 +1,62 @@
+"""The runner's warm-up loads the very kernels the workers call (cosim.runner.warm_kernels).
+
+With fork, the parent steps the SUMO-free harness once so that every worker inherits the compiled
+kernels.  numba compiles (or loads from its disk cache) one overload per argument *type*, and an
+array's type includes its layout and whether it is read-only: a harness that hands out a writable
+array where the bridge hands out a read-only one makes every worker load another overload (about
+0.05-0.1 s each, measured on the 2-core machine in the fifth session).  So: after the warm-up, a
+whole variant run through the real libsumo adds no overload to any kernel.  Run in a fresh process,
+where no other test has loaded kernels already."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+pytestmark = [pytest.mark.sumo, pytest.mark.slow]
+
+ROOT = Path(__file__).resolve().parents[1]
+
+SCRIPT = r"""
+import gc, json, sys, tempfile
+import numba
+from cosim.scenario.model import load
+from cosim import runner
+
+def overloads():
+    out = {}
+    for o in gc.get_objects():
+        if isinstance(o, numba.core.registry.CPUDispatcher):
+            out[o.py_func.__module__ + "." + o.py_func.__qualname__] = {str(s) for s in o.overloads}
+    return out
+
+sc = load(sys.argv[1])
+names = [v.name for v in sc.variants]
+runner.warm_kernels(sc, names)
+before = overloads()
+for v in names:
+    with tempfile.TemporaryDirectory() as d:
+        r = runner.run_variant_to_parquet(sc, v, d + "/part")
+        assert r["complete"], r
+after = overloads()
+new = {k: sorted(s - before.get(k, set())) for k, s in after.items() if s - before.get(k, set())}
+print(json.dumps({"kernels": len(before), "new": new}))
+"""
+
+
+@pytest.mark.parametrize("scenario", ["paper_fig5", "paper_fig4"])
+def test_a_variant_after_the_warm_up_loads_no_kernel(scenario, tmp_path):
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    env.pop("COSIM_NO_NUMBA", None)
+    out = subprocess.run([sys.executable, "-c", SCRIPT, str(ROOT / "scenarios" / f"{scenario}.toml")],
+                         capture_output=True, text=True, env=env, cwd=tmp_path, timeout=300)
+    assert out.returncode == 0, out.stderr[-3000:]
+    got = json.loads(out.stdout.strip().splitlines()[-1])
+    assert got["kernels"] > 0  # the warm-up did load kernels (numba is installed with cosim)
+    assert got["new"] == {}, "kernels the warm-up did not load, with their new argument types:\n" + "\n".join(
+        f"{k}: {s}" for k, ss in got["new"].items() for s in ss)
