@@ -29,7 +29,7 @@ from .hosts import HostBlock, build_groups, group_slices
 from .logrows import Collect, LogRows, Motion
 from .profiles import LeadProfile, Piecewise
 from .road import SpeedZone, ZoneLimits
-from .sensing import Others, Snapshot, measurements, sense
+from .sensing import Labels, Others, Snapshot, measurements, sense
 from .sensors import FaultSpec, RadarParams, SensorSuite
 from .stepgc import paused_gc
 from .timing import check_steps
@@ -119,10 +119,15 @@ def simulate(run: StringRun) -> dict[str, np.ndarray]:
     suite = SensorSuite.from_seed(n, dt, run.seed, run.radar, run.faults)
     names = np.array(["lead"] + [f"host{i}" for i in range(n)], dtype=object)
     limits = ZoneLimits(run.zones, run.base_limit)
-    edge_h, lane_h, empty = np.full(n, "lane", dtype=object), np.zeros(n, dtype=np.int64), np.full(n, "", dtype=object)
+    edge_h, lane_h = np.full(n, "lane", dtype=object), np.zeros(n, dtype=np.int64)
     lead_id, lead_role, lead_edge = _one("lead", object), _one("lead", object), _one("lane", object)
     nan1, none1, lane1 = _one(np.nan), _one("", object), _one(0, np.int64)
     grade = np.zeros(n)
+    # the leader column as codes into the IDs (cosim.sensing.Labels), as the bridge hands it out: host i's
+    # leader is names[i] (the lead, then the host ahead), "" when out of radar range; no per-step
+    # object array of N strings (the sensor suite and the log translate codes through a table)
+    words = names.tolist() + [""]
+    ahead, no_leader = np.arange(n, dtype=np.intp), np.intp(n + 1)
     writer = Collect()
     log = LogRows(writer, variant=run.variant, host_ids=names[1:], string_pos=np.arange(n),
                   controllers=np.concatenate([np.full(g.n, g.label, dtype=object) for g in groups]),
@@ -149,7 +154,7 @@ def simulate(run: StringRun) -> dict[str, np.ndarray]:
         v_lim.flags.writeable = nxt.flags.writeable = False
         lead = Others(vehicle=lead_id, role=lead_role, v=v[:1], x=x[:1] - x0[:1], edge=lead_edge, lane=lane1,
                       gap=nan1, leader=none1, v_leader=nan1, v_limit=v_lim[:1])
-        snap = Snapshot(t=t, v=v[1:], gap=np.where(seen, gap_true, np.inf), leader=np.where(seen, names[:-1], empty),
+        snap = Snapshot(t=t, v=v[1:], gap=np.where(seen, gap_true, np.inf), leader=Labels(np.where(seen, ahead, no_leader), words),
                         v_leader=np.where(seen, v[:-1], np.nan), v_limit=v_lim[1:], next_limit=nxt[1:],
                         next_limit_dist=dist[1:], grade=grade, flat=flags.flat.copy(), set=flags.set.copy(),
                         fault=flags.fault.copy(), x=x[1:] - x0[1:], edge=edge_h, lane=lane_h, others=lead)
