@@ -39,7 +39,6 @@ from ..profiles import (TIME_UNITS, BrakePulse, Chirp, LeadProfile, Phase, Piece
                         initial_speed, load_trace)
 from ..sumo.additional import tunables_of
 from ..sumo.networks import MAX_LANES, MIN_ZONE_LENGTH, RING_DEFAULT_CIRCUMFERENCE, NetworkError, SpeedZone, network
-from ..sumo.osm import HOST_PLACEMENTS
 from ..sumo.ring_traffic import HUMAN_LENGTH, HUMAN_MODELS
 from ..v2v import ChannelParams
 from ..vehicle.params import PRESETS, preset
@@ -64,6 +63,7 @@ from .schema import (
 )
 
 # CONTROLLERS (the `controller` choices) are cosim.hosts.GROUPS's names
+HOST_PLACEMENTS = ("insert", "take_over")  # hosts.placement (docs/traffic.md, "Placement by take-over")
 LEADER_CONTROLLERS = ("edacc", "acc", "cacc")  # cosim's own controllers that follow a leader (cc ignores it)
 
 PENETRATION_WINDOW = 60.0  # s: cars departing this long before hosts.depart can be drawn (docs/traffic.md)
@@ -420,7 +420,7 @@ class Hosts:
     radar_range: float  # m
     backstop: bool  # let SUMO's safe speed clip commands (speedMode 65)
     start: str = "standby"  # "standby" | "engaged" (cosim.hosts.HOST_STARTS)
-    placement: str = "insert"  # "insert" | "take_over" (cosim.sumo.osm.HOST_PLACEMENTS)
+    placement: str = "insert"  # "insert" | "take_over" (HOST_PLACEMENTS)
 
 
 @dataclass(frozen=True)

@@ -450,7 +450,6 @@ def is_host(vehicle_id: str, rate: float, seed: int) -> bool:
     return int.from_bytes(h[:8], "big") / 2.0**64 < rate
 
 
-HOST_PLACEMENTS = ("insert", "take_over")  # hosts.placement (docs/traffic.md, "Placement by take-over")
 PLATOON_MAX_GAP = 150.0  # m: a taken-over host's follower farther behind than this is no platoon (a 150 m radar)
 
 
