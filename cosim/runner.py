@@ -107,6 +107,20 @@ def warm_kernels(sc: Scenario, names: Sequence[str]) -> None:
         _warm(sc, names)
 
 
+def _warm_parent(sc: Scenario, names: Sequence[str], gui: bool) -> None:
+    """What the parent loads for its forked workers: the kernels, and meanwhile libsumo's shared
+    library (cosim.sumo.session.preload_library; not for sumo-gui, which runs through traci)."""
+    join = lambda: None  # noqa: E731
+    if not gui:
+        from .sumo.session import preload_library
+
+        join = preload_library()
+    try:
+        warm_kernels(sc, names)
+    finally:
+        join()
+
+
 @contextmanager
 def _scipy_deferred():
     """Load numba without its BLAS probe.  When numba loads its array registries (at the first
@@ -369,7 +383,7 @@ def _run_variants(sc: Scenario, names: list[str], output: Output, *, gui: bool, 
                   orphan_cleanup=(str(parts / v), str(parts), str(output.work))) for v in names]
     try:
         return run_tasks(tasks, jobs, stop=stop, preload=WORKER_MODULES, on_progress=prog.update,
-                         warm=lambda: warm_kernels(sc, names))
+                         warm=lambda: _warm_parent(sc, names, gui))
     finally:
         prog.close()
 

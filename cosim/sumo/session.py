@@ -14,9 +14,55 @@ libsumo, and they slow `simulationStep` too.
 
 from __future__ import annotations
 
+import sys
 from typing import Any, Callable
 
 from ..road import sumo_home
+
+
+def preload_library() -> Callable[[], None]:
+    """Start loading libsumo's shared library (`_libsumo.so`: dlopen, no Python import) in a thread;
+    returns the function that waits for it.
+
+    For the runner's fork start (cosim.procs): a worker's `import libsumo` spends about 0.1 s in
+    dlopen and SUMO's static initialisers, in every worker.  Loaded in the parent while it warms the
+    kernels (cosim.runner.warm_kernels), the library is inherited by every worker, whose import then
+    only runs the extension's init and traci's Python (about 0.04 s).  libc's dlopen is called
+    through ctypes, which releases the GIL for a foreign call (ctypes.CDLL itself would hold it and
+    stop the warm-up): measured in the fifth session, the warm-up took 0.08 s longer while the
+    library loaded beside it (the loader's lock, which numba's symbol lookups need too) and each
+    worker's start 0.09 s less.  No simulation starts and `libsumo` is not imported (not in
+    sys.modules: the parent stays clean for fork).  Without libsumo, or if dlopen fails, it does
+    nothing: the worker's import then reports the problem as before.  Call the returned function
+    before forking (no thread may run then)."""
+    import ctypes
+    import importlib.machinery
+    import importlib.util
+    import os
+    import threading
+
+    try:
+        spec = importlib.util.find_spec("libsumo")  # the package's location only: its __init__ is not run
+    except (ImportError, ValueError):
+        spec = None
+    if spec is None or not spec.submodule_search_locations:
+        return lambda: None
+    names = [os.path.join(d, "_libsumo" + suffix) for d in spec.submodule_search_locations
+             for suffix in importlib.machinery.EXTENSION_SUFFIXES]
+    path = next((p for p in names if os.path.isfile(p)), None)
+    if path is None:
+        return lambda: None
+    try:
+        libc = ctypes.CDLL(None)
+        dlopen = libc.dlopen
+    except (OSError, AttributeError):  # no libc dlopen here (not Linux)
+        return lambda: None
+    dlopen.restype, dlopen.argtypes = ctypes.c_void_p, [ctypes.c_char_p, ctypes.c_int]
+    flags = sys.getdlopenflags()  # the flags Python's import will use: the same handle is found then
+    thread = threading.Thread(target=dlopen, args=(os.fsencode(path), flags), name="cosim-libsumo-preload",
+                              daemon=True)
+    thread.start()
+    return thread.join
 
 
 class Calls:
@@ -119,4 +165,4 @@ class SumoSession:
         return str(self.api.getVersion()[1]).removeprefix("SUMO ").strip()
 
 
-__all__ = ["Calls", "SumoSession"]
+__all__ = ["Calls", "SumoSession", "preload_library"]
