@@ -1,4 +1,5 @@
-"""The runner's warm-up loads the very kernels the workers call (cosim.runner.warm_kernels).
+"""What the parent loads for its forked workers (cosim.runner._warm_parent): the very kernels the
+workers call (cosim.runner.warm_kernels), and libsumo's shared library (cosim.sumo.session.preload_library).
 
 With fork, the parent steps the SUMO-free harness once so that every worker inherits the compiled
 kernels.  numba compiles (or loads from its disk cache) one overload per argument *type*, and an
@@ -60,3 +61,25 @@ def test_a_variant_after_the_warm_up_loads_no_kernel(scenario, tmp_path):
     assert got["kernels"] > 0  # the warm-up did load kernels (numba is installed with cosim)
     assert got["new"] == {}, "kernels the warm-up did not load, with their new argument types:\n" + "\n".join(
         f"{k}: {s}" for k, ss in got["new"].items() for s in ss)
+
+
+PRELOAD = r"""
+import sys, threading
+from cosim.sumo.session import preload_library
+join = preload_library()
+join()
+mapped = any("_libsumo" in line for line in open("/proc/self/maps"))
+print("libsumo" in sys.modules, threading.active_count(), mapped)
+import libsumo  # the import still works, on the library already loaded
+print(libsumo.getVersion()[1].startswith("SUMO"))
+"""
+
+
+def test_the_parent_preloads_libsumo_without_importing_it(tmp_path):
+    # cosim.runner._warm_parent: the shared library is mapped once the thread is joined, while
+    # `libsumo` stays out of sys.modules and no thread is left (cosim.procs then still forks)
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    out = subprocess.run([sys.executable, "-c", PRELOAD], capture_output=True, text=True, env=env, cwd=tmp_path,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert out.stdout.split() == ["False", "1", "True", "True"], out.stdout + out.stderr
