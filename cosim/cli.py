@@ -339,7 +339,7 @@ def entry() -> None:
     took 0.13-0.18 s of each run's wall time (benchmarks/README.md, fourth session), after every
     result was written and closed.  The atexit handlers still run, and stdout and stderr are
     flushed; only the module teardown and the final garbage collection are skipped.  The coverage
-    package is not imported (below)."""
+    package is not imported, nor PyYAML by numba's config (below)."""
     import atexit
     import os
 
@@ -349,6 +349,14 @@ def entry() -> None:
         from .refuse import RefuseImport
 
         sys.meta_path.insert(0, RefuseImport("coverage", "(not loaded by the cosim command)"))
+    if not os.path.isfile(".numba_config.yaml"):
+        # numba's config imports PyYAML (installed with dask) only to read that file from the working
+        # folder, where there is none: 0.01 s of every run.  Refused during that import alone (dask and
+        # everything after import yaml as usual); with the file there numba reads it as before
+        from .refuse import RefuseImport
+
+        sys.meta_path.insert(0, RefuseImport("yaml", "(numba finds no .numba_config.yaml here)",
+                                             during="numba.core.config"))
     try:
         rc = main()
     except BrokenPipeError:  # stdout's reader left (cosim scenarios | head): say nothing more there

@@ -147,3 +147,22 @@ def test_the_cosim_command_does_not_import_coverage(tmp_path):
             "cli.entry()\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=ENV, timeout=300)
     assert r.returncode == 0 and r.stdout.splitlines()[-1].split() == ["False", "True"], r.stdout + r.stderr
+
+
+@pytest.mark.skipif(importlib.util.find_spec("yaml") is None, reason="PyYAML is not installed here")
+@pytest.mark.parametrize("config", [False, True])
+def test_numba_reads_its_config_file_only_where_there_is_one(tmp_path, config):
+    # cosim.cli.entry: numba's config imports PyYAML to read .numba_config.yaml from the working folder;
+    # where there is none the command refuses that one import (0.01 s), and where there is one numba reads it
+    if config:
+        (tmp_path / ".numba_config.yaml").write_text("warnings: 0\n", encoding="utf-8")
+    code = ("import atexit, sys\n"
+            "from cosim import cli\n"
+            "def report():\n"
+            "    import numba.core.config as c\n"
+            "    print(c._HAVE_YAML, 'numba' in sys.modules, flush=True)\n"
+            "atexit.register(report)\n"
+            "sys.argv = ['cosim', 'validate', 'paper_fig5']\n"
+            "cli.entry()\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=ENV, timeout=300, cwd=tmp_path)
+    assert r.returncode == 0 and r.stdout.splitlines()[-1].split() == [str(config), "True"], r.stdout + r.stderr
