@@ -23,8 +23,11 @@ Decision: **fork on Linux**, when the parent is clean.  The parent never imports
 the bridge does, in the worker, when SUMO starts), and it runs no thread at that moment: the
 runner has no manager, no queue feeder and no progress thread.  The modules the workers need
 (numpy, pyarrow, the bridge and controllers without libsumo) are imported once in the parent
-before the fork, so a worker only adds libsumo itself (0.2-0.35 CPU-s; pandas is never imported in
-a worker: the summary and the string metrics are computed without it).  If libsumo is loaded or another thread
+before the fork, so a worker only adds libsumo itself (pandas is never imported in a worker: the
+summary and the string metrics are computed without it).  Even libsumo's shared library is loaded
+before the fork, by a thread while the kernels warm up (dlopen only, no import:
+cosim.sumo.session.preload_library), so that a worker's `import libsumo` costs about 0.05 s instead
+of 0.14.  If libsumo is loaded or another thread
 runs (cosim used as a library inside a threaded program), and on every other system, the
 runner uses spawn.  ``COSIM_START_METHOD=spawn|forkserver|fork`` overrides the choice.
 
