@@ -279,3 +279,21 @@ def test_zone_plan_matches_model(zones, d):
     if min(abs(d - b) for b in bounds) > 2 * networks.SNAP:
         expected = next((z.speed for z in zones if z.start <= d < z.end), base_speed(d))
         assert planned == expected
+
+
+@pytest.mark.parametrize("name", networks.available())
+def test_the_checks_road_equals_sumolibs_reading(cache, name):
+    # cosim.scenario.check reads every normal edge and its lanes with the standard library's XML
+    # parser (no sumolib in a run's parent): the same edges, in the same order, lane counts and lane-0
+    # lengths as sumolib.net.readNet (its default: no internal, crossing, walking-area or connector edges)
+    import sumolib
+
+    from cosim.scenario.check import _edge_lanes
+
+    info = networks.network(name, cache_dir=cache)
+    ref = sumolib.net.readNet(str(info.net_file))
+    got = _edge_lanes(info.net_file)
+    assert list(got) == [e.getID() for e in ref.getEdges()]
+    for e in ref.getEdges():
+        assert len(got[e.getID()]) == e.getLaneNumber()
+        assert got[e.getID()] == tuple(ln.getLength() for ln in e.getLanes())

@@ -108,17 +108,14 @@ class _Road:
     @classmethod
     @functools.lru_cache(maxsize=8)  # a sweep checks many runs on one network
     def _read(cls, net_file: Path, main_route: tuple[str, ...]) -> _Road:
-        import sumolib
-
-        n = sumolib.net.readNet(str(net_file))
-        lengths = tuple(n.getEdge(e).getLanes()[0].getLength() for e in main_route)
+        lanes = _edge_lanes(net_file)
+        lengths = tuple(lanes[e][0] for e in main_route)
         ends, acc = [], 0.0
         for length in lengths:
             acc += length
             ends.append(acc)
-        return cls(main_route, lengths, tuple(ends), tuple(n.getEdge(e).getLaneNumber() for e in main_route),
-                   frozenset(e.getID() for e in n.getEdges()),
-                   tuple((e.getID(), e.getLaneNumber()) for e in n.getEdges()))
+        return cls(main_route, lengths, tuple(ends), tuple(len(lanes[e]) for e in main_route),
+                   frozenset(lanes), tuple((e, len(ls)) for e, ls in lanes.items()))
 
     @property
     def length(self) -> float:
@@ -127,6 +124,29 @@ class _Road:
     def edge_at(self, dist: float) -> int:
         """The index of the edge a front at route distance `dist` is inserted on (as the bridge does)."""
         return min(bisect.bisect_left(self.ends, dist), len(self.edges) - 1)
+
+
+def _edge_lanes(net_file: Path) -> dict[str, tuple[float, ...]]:
+    """Every normal edge of a SUMO network file (what sumolib.net.readNet keeps by default: no
+    internal, crossing, walking-area or connector edges), in file order, with its lanes' lengths
+    (m) by lane index.  Read with the standard library's XML parser: sumolib's import and its full
+    network model cost a run's parent about 0.03 s (and sumolib comes with libsumo in each worker
+    anyway); tests/test_networks.py checks the result against sumolib's on the shipped networks."""
+    import gzip
+    import xml.etree.ElementTree as ET
+
+    out: dict[str, tuple[float, ...]] = {}
+    opener = gzip.open if str(net_file).endswith(".gz") else open
+    with opener(net_file, "rb") as f:
+        for _, el in ET.iterparse(f, events=("end",)):
+            if el.tag == "edge":
+                if not el.get("function", ""):
+                    lanes = sorted((int(ln.get("index")), float(ln.get("length"))) for ln in el.iter("lane"))
+                    out[el.get("id")] = tuple(length for _, length in lanes)
+                el.clear()
+            elif el.tag in ("junction", "connection", "tlLogic", "roundabout"):
+                el.clear()
+    return out
 
 
 def _check_signs(sc: Scenario, net: NetworkInfo, val: Validator) -> None:
