@@ -312,3 +312,53 @@ def test_llc_brake_release_command_gives_the_needed_mean_torque(dt):
         total += 0.5 * (tb + nxt)
         tb = nxt
     assert total / n_sub == pytest.approx(need, rel=1e-9)
+
+
+@pytest.mark.skipif(not NUMBA_AVAILABLE, reason="numba not importable: no kernel to compare with")
+@pytest.mark.parametrize("case", ["force-under-1-N", "lock-up-downhill"])
+def test_llc_numpy_equals_the_kernel_at_small_force_needs(case):
+    """DrivelineLLC.command (the numpy reference) against the LLC kernel (cosim/control/llc_kernel.py,
+    which mirrors it operation by operation) where the driveline efficiency's direction flips: a
+    force need of 0.5 N (Eq. 17's T = F / eta for F >= 0, F eta below), and, in the step where the
+    converter locks up downhill, a slipping side's need of -50 N (engine braking through the
+    efficiency the other way).  Random states (tests/test_kernels.py) do not land there."""
+    from test_kernels import assert_same
+
+    from cosim.control import llc_kernel
+    from cosim.control.lower import DrivelineLLC
+    from cosim.vehicle import kernels
+    from cosim.vehicle.driveline import DrivelinePlant, effective_mass, kinematics, resistance
+    from cosim.vehicle.params import phem_eu4_gasoline
+
+    veh = phem_eu4_gasoline()  # a driveline efficiency below 1 (the paper car's is 1: no flip to see)
+    assert veh.driveline_efficiency < 1.0
+    flat = np.zeros(1, bool)
+    gear = np.zeros(1, np.int64)
+    if case == "force-under-1-N":
+        v, dt, grade = np.array([15.0]), 0.0, np.zeros(1)  # dt = 0: the model is inverted at v itself
+        R, r, _, _, coupled = kinematics(v, np.array([2]), veh, flat)
+        gear = np.array([2])
+        a_des = (0.5 - resistance(v, grade, veh, flat)) / effective_mass(R, r, coupled, veh)
+    else:
+        R1, r1, *_ = kinematics(np.array([5.0]), gear, veh, flat)
+        v_launch = veh.engine.idle_speed * R1 * r1  # m/s, the converter couples above it
+        v, dt, want = v_launch - 0.01, 0.1, 0.5
+        v_mid = v + 0.5 * dt * want
+        R, r, _, _, coupled = kinematics(v_mid, gear, veh, flat)
+        assert coupled[0] and v[0] / (R[0] * r[0]) < veh.engine.idle_speed  # locking within the step
+        m_slip = effective_mass(R, r, False, veh)
+        f_flat = resistance(v_mid, np.zeros(1), veh, flat)
+        grade = np.arcsin((-50.0 - m_slip * want - f_flat) / (veh.mass * veh.gravity))  # rad, downhill
+        a_des = np.array([want])
+    plant = DrivelinePlant(veh, v, dt=0.01)
+    plant.gear[:] = gear
+    llc = DrivelineLLC(veh, 1)
+    engaged = np.ones(1, bool)
+    th, br = llc.command(a_des, engaged, plant, grade, dt)
+    assert th[0] > 0.0 and br[0] == 0.0  # the throttle acts (the case is not clipped away)
+    th2, br2, braking = np.empty(1), np.empty(1), np.zeros(1, bool)
+    eth, ew, etq, Rg = kernels.engine_arrays(veh)
+    llc_kernel.llc_command(kernels.vehicle_record(veh, 0.01), eth, ew, etq, Rg, llc.band, a_des, engaged, plant.v,
+                           plant.brake, plant.engine_torque, plant.gear, grade, plant.flat, braking, dt, th2, br2)
+    assert_same("throttle", th2, th)
+    assert_same("brake", br2, br)
