@@ -327,7 +327,12 @@ def test_llc_numpy_equals_the_kernel_at_small_force_needs(case):
     from cosim.control import llc_kernel
     from cosim.control.lower import DrivelineLLC
     from cosim.vehicle import kernels
-    from cosim.vehicle.driveline import DrivelinePlant, effective_mass, kinematics, resistance
+    from cosim.vehicle.driveline import (
+        DrivelinePlant,
+        effective_mass,
+        kinematics,
+        resistance,
+    )
     from cosim.vehicle.params import phem_eu4_gasoline
 
     veh = phem_eu4_gasoline()  # a driveline efficiency below 1 (the paper car's is 1: no flip to see)
