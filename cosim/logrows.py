@@ -39,6 +39,7 @@ _MISSING = {FLOAT: np.nan, INT: -1, BOOL: False, STR: ""}
 _STR_COLUMNS = tuple(c.name for c in COLUMNS if c.kind == STR)
 _OTHER_STR = ("vehicle", "role", "edge", "leader")  # the string columns of the other vehicles' rows
 _SMALL = 16  # string columns this short are looked up by their tuple of values (LogRows._codes)
+CHUNK_ROWS = 65_536  # rows per chunk handed to the writer (a long run's; the bridge sizes a short run's to its log)
 _STATE_WORDS = ("", *LABEL_ARRAY)  # state code = mode value + 1; 0 = "" (SUMO-driven hosts, non-hosts)
 _STATE_OBJECT = np.array(LABEL_ARRAY, dtype=object)  # mode value -> state label (codes=False)
 # what the numeric columns start as in a fresh chunk (see LogRows._new_buffers)
@@ -109,7 +110,7 @@ class LogRows:
     other vehicles' rows before the hosts' in each step (the harness: lead first)."""
 
     def __init__(self, writer, *, variant: str, host_ids: Sequence[str], string_pos: np.ndarray,
-                 controllers: np.ndarray, v_set: np.ndarray, chunk_rows: int = 65_536, others_first: bool = False,
+                 controllers: np.ndarray, v_set: np.ndarray, chunk_rows: int = CHUNK_ROWS, others_first: bool = False,
                  background: bool = False, codes: bool = True):
         self.writer = writer
         self.variant = variant

@@ -52,6 +52,7 @@ the parent, and the parent waits on the pipes and the process sentinels in its m
 from __future__ import annotations
 
 import ctypes
+import gc
 import multiprocessing as mp
 import os
 import shutil
@@ -280,6 +281,13 @@ def run_tasks(tasks: Sequence[Task], jobs: int, *, stop: StopSignals, method: st
     method = method or start_method(preload)
     if method == "fork" and warm is not None and tasks:
         warm()
+    # fork: what the parent holds now moves to the collector's permanent generation, so that a
+    # worker's collections never walk (and write, copying every page on write) the inherited objects:
+    # one full collection in each Fig. 5 worker copied about 2,300 pages, 9 MB (fifth session)
+    # (not when the caller has frozen objects itself: unfreeze would release theirs too)
+    frozen = method == "fork" and bool(tasks) and gc.get_freeze_count() == 0
+    if frozen:
+        gc.freeze()
     ctx = mp.get_context(method)
     if method == "forkserver" and preload:
         ctx.set_forkserver_preload(list(preload))
@@ -352,5 +360,7 @@ def run_tasks(tasks: Sequence[Task], jobs: int, *, stop: StopSignals, method: st
             p.join()
             reader.close()
             stop.workers.pop(key, None)
+        if frozen:
+            gc.unfreeze()  # the parent's objects are the collector's again (the workers are gone)
     done.signal = stop.signum
     return done

@@ -36,7 +36,7 @@ import numpy as np
 
 from ..events import HostFlags
 from ..hosts import Block, Group, HostStep, build_group, build_groups, group_kind, group_slices, radar_partners
-from ..logrows import LogRows, Motion
+from ..logrows import CHUNK_ROWS, LogRows, Motion
 from ..scenario.model import Scenario, Variant
 from ..sensing import measurements, sense
 from ..sensors import SensorSuite
@@ -420,10 +420,15 @@ class CoSimulation:
         presence = _Presence(api, self.host_ids, calls)
         arrivals = Arrivals(n)  # hosts that completed their route: parked, not commanded, not logged
         live = last = None  # the string positions still driving (None: all), the last n-row snapshot
+        # a chunk no larger than the whole log of the hosts and the scripted actors (traffic rows, if
+        # logged, open more chunks): a chunk's prefilled columns are written in full when it is made,
+        # and a short run's 65,536-row chunk cost each Fig. 5 worker 1,400 page faults (fifth session)
+        rows = (self.n_steps // sc.log_every + 1) * (n + (1 if sc.lead else 0) + len(sc.cut_ins))
         log = LogRows(DropArrived(writer, self.host_ids, arrivals), variant=self.var.name, host_ids=self.host_ids,
                       string_pos=np.arange(n),
                       controllers=np.concatenate([np.empty(0, object)] + [np.full(g.n, g.label, dtype=object) for g in self.groups]),
-                      v_set=np.concatenate([np.empty(0)] + [g.v_set for g in self.groups]), background=True)
+                      v_set=np.concatenate([np.empty(0)] + [g.v_set for g in self.groups]), background=True,
+                      chunk_rows=min(CHUNK_ROWS, rows))
         motion = Motion(n, dt)
         # the groups cosim drives: (index, group, its string positions, its host IDs); none before they engage
         driven = self._driven() if self.k_engage == 0 else []
