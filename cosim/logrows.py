@@ -222,11 +222,7 @@ class LogRows:
             ro, rh = slice(r0, r0 + m), slice(r0 + m, r0 + m + n)
         else:
             rh, ro = slice(r0, r0 + n), slice(r0 + n, r0 + n + m)
-        self.used = r0 + n + m
         b = self.buf
-        # t and the hosts' fixed columns (vehicle, role, string_pos, controller, v_set) are filled in
-        # once per chunk, by `_fill_steps`, from these marks
-        self._marks.append((r0, rh.start, snap.t))
         # --- hosts
         b["edge"][rh] = self._codes("edge", snap.edge)
         b["lane"][rh] = snap.lane
@@ -286,6 +282,13 @@ class LogRows:
                 b["state"][ro] = ""
             for name in ("lane", "x", "v", "gap", "v_leader", "v_limit"):
                 b[name][ro] = getattr(others, name)
+        # the step's rows count only once all their columns are written: a KeyboardInterrupt (Ctrl-C,
+        # a stop signal) in the middle of a step leaves them out of the chunk, instead of handing the
+        # writer rows whose unwritten columns hold whatever the buffer's memory held
+        self.used = r0 + n + m
+        # t and the hosts' fixed columns (vehicle, role, string_pos, controller, v_set) are filled in
+        # once per chunk, by `_fill_steps`, from these marks
+        self._marks.append((r0, rh.start, snap.t))
         self.pending = (rh, ro)
 
     def complete(self, a_hosts, jerk_hosts, a_others, jerk_others) -> None:

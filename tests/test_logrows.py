@@ -16,8 +16,23 @@ from cosim.sensing import Others, Snapshot
 DT = 0.1
 
 
-def synthetic_run(chunk_rows: int, steps: int = 40, n: int = 3, seed: int = 1, codes: bool = True) -> dict[str, np.ndarray]:
-    """Hosts with random speeds; a varying set of other vehicles ("lead" always, "t1"/"t2" now and then)."""
+class _Interrupting:
+    """The other vehicles of a step whose speed limit cannot be read: a KeyboardInterrupt arrives
+    in the middle of LogRows.record (after the hosts' columns and some of the others')."""
+
+    def __init__(self, others):
+        self._o = others
+
+    def __getattr__(self, name):
+        if name == "v_limit":
+            raise KeyboardInterrupt
+        return getattr(self._o, name)
+
+
+def synthetic_run(chunk_rows: int, steps: int = 40, n: int = 3, seed: int = 1, codes: bool = True,
+                  interrupt_at: int | None = None) -> dict[str, np.ndarray]:
+    """Hosts with random speeds; a varying set of other vehicles ("lead" always, "t1"/"t2" now and then).
+    `interrupt_at`: the step whose record is interrupted (the run stops there, as the bridge's does)."""
     rng = np.random.default_rng(seed)
     v_h = rng.uniform(10, 20, (steps + 1, n))
     v_o = {vid: rng.uniform(5, 25, steps + 1) for vid in ("lead", "t1", "t2")}
@@ -45,6 +60,11 @@ def synthetic_run(chunk_rows: int, steps: int = 40, n: int = 3, seed: int = 1, c
                         v_limit=z + 30, next_limit=z + np.inf, next_limit_dist=z + np.inf, grade=z,
                         flat=z.astype(bool), set=~z.astype(bool), fault=z.astype(bool), x=z + k,
                         edge=np.full(n, "e", dtype=object), lane=np.zeros(n, np.int64), others=others)
+        if k == interrupt_at:
+            snap.others = _Interrupting(others)
+            with pytest.raises(KeyboardInterrupt):
+                log.record(snap, [(slice(0, n - 1), None), (slice(n - 1, n), None)], z.astype(bool))
+            break
         motion.track(others)
         d = Decision(mode=np.full(n - 1, 3, np.int8), a_des=z[:-1] + k, engaged=np.ones(n - 1, bool),
                      v_ref=z[:-1], d_des=z[:-1] + 1, d_min=z[:-1] + 2, d_max=z[:-1] + 3)
@@ -61,6 +81,20 @@ def test_chunks_do_not_change_the_log():
     for c in COLUMN_NAMES:
         a, b = one[c], many[c]
         assert a.dtype == b.dtype and len(a) == len(b), c
+        assert (np.array_equal(a, b, equal_nan=True) if a.dtype.kind == "f" else (a == b).all()), c
+
+
+@pytest.mark.parametrize("chunk_rows", [10**6, 40, 1])
+def test_a_step_interrupted_while_recorded_leaves_no_row(chunk_rows):
+    # Ctrl-C in the middle of LogRows.record: the rows of that step are not handed to the writer
+    # (their unwritten columns would hold whatever the buffer's memory held: once an int32-range error
+    # in the writer, from a small chunk's recycled memory); the steps before are whole
+    whole = synthetic_run(chunk_rows=10**6)
+    cut = synthetic_run(chunk_rows=chunk_rows, interrupt_at=17)
+    rows = int(np.count_nonzero(whole["t"] < 17 * DT - 1e-9))
+    assert len(cut["t"]) == rows and cut["t"].max() == pytest.approx(16 * DT)
+    for c in COLUMN_NAMES:  # (step 16's a and jerk were completed at step 17, before its record)
+        a, b = whole[c][:rows], cut[c]
         assert (np.array_equal(a, b, equal_nan=True) if a.dtype.kind == "f" else (a == b).all()), c
 
 
