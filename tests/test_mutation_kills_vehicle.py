@@ -11,7 +11,6 @@ docs/testing.md lists the survivors and why each remaining one is harmless.  SUM
 
 from __future__ import annotations
 
-import itertools
 import math
 import re
 from dataclasses import replace
@@ -24,6 +23,7 @@ from cosim.units import rpm
 from cosim.vehicle import driveline as dl
 from cosim.vehicle import params as vp
 from cosim.vehicle.engine import EngineMap, build_map
+from test_mutation_kills import _read_veh, _veh_file  # the PHEMlight file's reader (tests/ is on sys.path)
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 PAPER_AUTHORS = "Jreijiry & Khaldi"  # the paper's title page: "Jessica Jreijiry and Mohamad Khaldi"
@@ -37,20 +37,12 @@ def _sumo_home() -> Path:
 
 
 def _veh_table() -> tuple[dict[str, float], np.ndarray, np.ndarray]:
-    """PC_G_EU4.PHEMLight.veh from SUMO's copy: scalar entries and the drag table (n_norm, p_norm)."""
-    path = _sumo_home() / "data" / "emissions" / "PHEMlight" / "PC_G_EU4.PHEMLight.veh"
+    """PC_G_EU4.PHEMLight.veh from SUMO's copy: scalar entries and the drag table (n_norm, p_norm),
+    read by test_mutation_kills' reader of the file."""
+    path = _veh_file()
     if not path.exists():
         pytest.skip(f"{path} not found")
-    lines = path.read_text().splitlines()
-    scalars: dict[str, float] = {}
-    for label, value in itertools.pairwise(lines):
-        if label.startswith("c ") and not value.startswith("c"):
-            try:
-                scalars.setdefault(label[2:].strip(), float(value.strip().rstrip(",")))
-            except ValueError:
-                pass
-    start = next(i for i, ln in enumerate(lines) if ln.startswith("c n_norm"))
-    rows = [tuple(float(x) for x in ln.split(",")[:2]) for ln in lines[start + 1:] if ln and not ln.startswith("c")]
+    scalars, rows = _read_veh(path)
     n, p = np.array(rows).T
     return scalars, n, p
 
