@@ -18,12 +18,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_mutation_kills import (  # the PHEMlight file's reader (tests/ is on sys.path)
+    _read_veh,
+    _veh_file,
+)
 
 from cosim.units import rpm
 from cosim.vehicle import driveline as dl
 from cosim.vehicle import params as vp
 from cosim.vehicle.engine import EngineMap, build_map
-from test_mutation_kills import _read_veh, _veh_file  # the PHEMlight file's reader (tests/ is on sys.path)
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 PAPER_AUTHORS = "Jreijiry & Khaldi"  # the paper's title page: "Jessica Jreijiry and Mohamad Khaldi"
