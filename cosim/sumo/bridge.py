@@ -48,7 +48,7 @@ from . import ring_traffic, sumolog
 from .arrivals import Arrivals, DropArrived, LiveFlags, widen
 from .networks import NetworkInfo, network
 from .sensing import Sensors, road_facts
-from .session import Calls, SumoSession
+from .session import Calls, SumoSession, api_errors
 
 __all__ = ["BridgeError", "CoSimulation", "SumoSession", "VariantResult", "run_variant", "sumo_args"]
 
@@ -237,7 +237,7 @@ class CoSimulation:
         try:
             api.vehicle.add(vid, rid, typeID=vtype, depart="now", departLane=str(lane),
                             departPos=f"{pos:.6f}", departSpeed=f"{speed:.6f}")
-        except Exception as e:  # TraCIException
+        except api_errors(api) as e:
             raise BridgeError(f"cannot add {vid}: {e}") from None
 
     def depart_distances(self, v0: float) -> np.ndarray:
@@ -258,7 +258,7 @@ class CoSimulation:
         for lane in sc.sumo.closed_lanes:  # a bottleneck, from the start (sumo.closed_lanes)
             try:
                 api.lane.setAllowed(lane, ["authority"])
-            except Exception as e:  # TraCIException: no such lane
+            except api_errors(api) as e:  # no such lane
                 raise BridgeError(f"sumo.closed_lanes: cannot close {lane!r}: {e}") from None
         while api.simulation.getTime() < h.depart - 1e-9:
             api.simulationStep()
@@ -353,7 +353,7 @@ class CoSimulation:
         lane = f"{self.route[i]}_{h.lane}"
         try:
             on_lane = api.lane.getLastStepVehicleIDs(lane)
-        except Exception as e:  # TraCIException: no such lane
+        except api_errors(api) as e:  # no such lane
             raise BridgeError(f"hosts.lane: no lane {lane!r} at hosts.depart_pos: {e}") from None
         front = front_car([(v, api.vehicle.getLanePosition(v)) for v in on_lane], pos)
         if front is None:
@@ -680,10 +680,9 @@ def run_variant(sc: Scenario, variant: Variant, work_dir: Path, writer, *, gui: 
     cosim = CoSimulation(sc, variant, work_dir)
     add_file = cosim.additional_file()
     args = sumo_args(sc, cosim.net, add_file)
+    session = SumoSession(args, gui=gui)
     try:
-        with SumoSession(args, gui=gui) as s:
+        with session as s:
             return cosim.run(s, writer, progress)
-    except Exception as e:
-        if type(e).__name__ == "TraCIException" or "FatalTraCIError" in type(e).__name__:
-            raise BridgeError(f"SUMO: {e}") from None
-        raise
+    except session.errors as e:  # SUMO's own errors (its start included); any other exception is cosim's
+        raise BridgeError(f"SUMO: {e}") from None

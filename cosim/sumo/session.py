@@ -126,24 +126,38 @@ class Calls:
             self.departed = api.simulation.getDepartedIDList
 
 
+def api_errors(api: Any) -> tuple[type[Exception], ...]:
+    """The exception classes through which `api` (the libsumo or the traci module) reports SUMO's
+    errors: TraCIException (a bad command: no such lane, a vehicle that cannot be inserted) and
+    FatalTraCIError (SUMO itself stopped).  libsumo defines its own two classes, traci its two."""
+    return api.TraCIException, api.FatalTraCIError
+
+
 class SumoSession:
-    """One SUMO simulation, in-process through libsumo (or sumo-gui through traci); a context manager."""
+    """One SUMO simulation, in-process through libsumo (or sumo-gui through traci); a context manager.
+
+    `errors`: the exception classes of SUMO's errors through the API in use (`api_errors`), known
+    from the start of `with` on, so that a caller can tell them from any other exception, a failed
+    start of SUMO included."""
 
     def __init__(self, args: list[str], gui: bool = False):
         self.args = list(args)
         self.gui = gui
         self.api: Any = None
         self.calls: Calls | None = None
+        self.errors: tuple[type[Exception], ...] = ()
 
     def __enter__(self) -> "SumoSession":
         home = sumo_home()
         if self.gui:
             import traci as api  # sumo-gui cannot run in-process
 
+            self.errors = api_errors(api)
             api.start([str(home / "bin" / "sumo-gui"), "--start", "--quit-on-end"] + self.args)
         else:
             import libsumo as api
 
+            self.errors = api_errors(api)
             api.start([str(home / "bin" / "sumo")] + self.args)
         self.api = api
         self.calls = Calls(api)
@@ -165,4 +179,4 @@ class SumoSession:
         return str(self.api.getVersion()[1]).removeprefix("SUMO ").strip()
 
 
-__all__ = ["Calls", "SumoSession", "preload_library"]
+__all__ = ["Calls", "SumoSession", "api_errors", "preload_library"]
