@@ -42,7 +42,7 @@ from typing import Callable, Sequence
 from . import __version__
 from .outdir import Output, OutputError, prepare, write_marker
 from .procs import Finished, StopSignals, Task, run_tasks
-from .scenario.model import Scenario, resolved_toml
+from .scenario.model import Scenario, lead_onset, resolved_toml
 
 PARTS = ".parts"  # in the run's work folder: one sub-folder per variant
 # What a worker imports; with fork the parent imports it once, before the workers start.  None of
@@ -71,17 +71,6 @@ def _warm_up(sc: Scenario):
     times = [lead_onset(sc)] if lead_onset(sc) is not None else []
     times += [c.at - c.lead_time for c in sc.cut_ins] + [e.t for e in sc.events] + [s.at for s in sc.signs]
     return WarmUp.auto(first_event=min(times, default=None))
-
-
-def lead_onset(sc: Scenario) -> float | None:
-    """s, the first step at which the lead's speed changes (None: no lead, or it never changes)."""
-    from .profiles import Piecewise, onset
-
-    if sc.lead is None:
-        return None
-    if isinstance(sc.lead.profile, Piecewise):  # the first ramp's start, as the warm-up has always been capped
-        return min((p.at for p in sc.lead.profile.phases), default=None)
-    return onset(sc.lead.profile, sc.step, int(round(sc.duration / sc.step)))
 
 
 def warm_kernels(sc: Scenario, names: Sequence[str]) -> None:

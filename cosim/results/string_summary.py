@@ -11,7 +11,7 @@ the metrics' StringArrays, without pandas: importing pandas cost each worker abo
 (fewer than two vehicles in it).
 
 **Window** (recorded under ``window`` and ``window_rule``): from one step before the lead's
-first speed change (:func:`cosim.runner.lead_onset`) to the end of the run, so that the
+first speed change (:func:`cosim.scenario.model.lead_onset`) to the end of the run, so that the
 start-up of hosts that start in Standby (their 0.6 s coast) is left out whenever the lead's
 disturbance comes later; the whole run when the lead never changes (or there is none).
 Deviations are taken about the state at the first logged time (the equilibrium the scenario
@@ -117,7 +117,7 @@ def _read(path: Path):
 
 def string_window(sc) -> tuple[float | None, str]:
     """(t_from, rule) of the string metrics' window (see the module doc)."""
-    from ..runner import lead_onset
+    from ..scenario.model import lead_onset
 
     t = lead_onset(sc)
     if t is None:

@@ -36,7 +36,7 @@ from ..sensors.faults import FAULT_KINDS, FAULT_PARAMS, FaultSpec
 from ..sensors.radar import RADAR_MODELS, RadarParams
 from ..takeover import REACTION_TIME, TakeoverParams
 from ..profiles import (TIME_UNITS, BrakePulse, Chirp, LeadProfile, Phase, Piecewise, Sinusoid, Step, Trace,
-                        initial_speed, load_trace)
+                        initial_speed, load_trace, onset)
 from ..sumo.additional import tunables_of
 from ..sumo.networks import MAX_LANES, MIN_ZONE_LENGTH, RING_DEFAULT_CIRCUMFERENCE, NetworkError, SpeedZone, network
 from ..sumo.ring_traffic import HUMAN_LENGTH, HUMAN_MODELS
@@ -1417,6 +1417,16 @@ def _variant_raw(v: Variant, block_named: bool = False) -> dict[str, Any]:
                                "set_speed": b.set_speed, "params": params(b.params), **tables(b)}
                       for i, b in enumerate(v.blocks)}
     return d
+
+
+def lead_onset(sc: Scenario) -> float | None:
+    """s, the first step at which the lead's speed changes (None: no lead, or it never changes):
+    where the summary's warm-up ends at the latest and the string metrics' window starts."""
+    if sc.lead is None:
+        return None
+    if isinstance(sc.lead.profile, Piecewise):  # the first ramp's start, as the warm-up has always been capped
+        return min((p.at for p in sc.lead.profile.phases), default=None)
+    return onset(sc.lead.profile, sc.step, int(round(sc.duration / sc.step)))
 
 
 def resolved_toml(sc: Scenario) -> str:

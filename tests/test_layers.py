@@ -1,0 +1,135 @@
+"""The module boundaries: arrows point down (issue 6: "no module imports one above it").
+
+The layers, top first, are the developers' guide's: CLI -> runner -> bridge/harness -> hosts ->
+control -> vehicle, with scenario and results as data below them.  A type that two layers share
+lives below both, so the parameter and data types of the upper packages (ControllerParams, the
+modes, VehicleParams and its engine map, the radar and fault parameters, the takeover, the V2V
+channel, the host events, the lead profiles) sit in the data layer with the scenario and the
+results.  A module belongs to the layer of its longest matching prefix.
+
+Every import of a cosim module by another is read from the source (module-level and inside
+functions alike: a lazy import is an arrow too) and checked.  `STILL_UP` lists the upward imports
+that are still there, each with what it needs; the test fails on any other upward import, and on
+an entry of `STILL_UP` that is gone (the list stays true)."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1] / "cosim"
+
+LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("cli", ("cosim.cli", "cosim.__main__", "cosim.sweep.cli", "cosim.fuzz", "cosim.docgen")),
+    ("runner", ("cosim.runner", "cosim.procs", "cosim.outdir", "cosim.sweep")),
+    ("bridge/harness", ("cosim.sumo", "cosim.harness")),
+    # the snapshot, the sensors between it and the Measurements, and the log rows: shared by the
+    # bridge and the harness, so below both; effective_lag builds and runs plants, as a host group does
+    ("hosts", ("cosim.hosts", "cosim.sensing", "cosim.sensors", "cosim.logrows", "cosim.analysis.effective_lag")),
+    ("control", ("cosim.control",)),
+    ("vehicle", ("cosim.vehicle",)),
+    ("data", ("cosim", "cosim.scenario", "cosim.results", "cosim.analysis", "cosim.profiles", "cosim.layout",
+              "cosim.road", "cosim.units", "cosim.resources", "cosim.timing", "cosim.refuse", "cosim.stepgc",
+              "cosim._data", "cosim.control.params", "cosim.control.modes", "cosim.vehicle.params",
+              "cosim.vehicle.engine", "cosim.sensors.faults", "cosim.sensors.radar", "cosim.takeover", "cosim.v2v",
+              "cosim.events")),
+)
+
+# (importer, imported): what each still needs from above.  Move the shared thing down, then delete its line.
+STILL_UP: dict[tuple[str, str], str] = {
+    ("cosim.scenario.model", "cosim.hosts"): "the controller and plant names, the host starts, group_kind",
+    ("cosim.scenario.params", "cosim.hosts"): "the controller names",
+    ("cosim.scenario.check", "cosim.hosts"): "group_kind (which controllers SUMO drives)",
+    ("cosim.scenario.model", "cosim.control.cacc"): "CACCParams and CACC_SETTABLE, beside the CACC law",
+    ("cosim.scenario.model", "cosim.control.plants"): "plant_lag (the lag d_min counts, per plant class)",
+    ("cosim.scenario.model", "cosim.sumo.networks"): "the network catalogue: MAX_LANES, MIN_ZONE_LENGTH, "
+                                                     "RING_DEFAULT_CIRCUMFERENCE, NetworkError, network()",
+    ("cosim.scenario.check", "cosim.sumo.networks"): "network() and NetworkInfo, for the network checks",
+    ("cosim.scenario.sumo_options", "cosim.sumo.networks"): "the SUMO binary, to ask it which options exist",
+    ("cosim.scenario.model", "cosim.sumo.additional"): "tunables_of (the vType keys of SUMO's own models)",
+    ("cosim.scenario.check", "cosim.sumo.additional"): "the vType checks of SUMO-driven blocks",
+    ("cosim.scenario.model", "cosim.sumo.ring_traffic"): "HUMAN_LENGTH and HUMAN_MODELS of the ring's drivers",
+    ("cosim.scenario.check", "cosim.sumo.ring_traffic"): "network_size (the ring's room for its cars)",
+    ("cosim.scenario.model", "cosim.sumo.osm"): "the OSM motorways' host routes",
+    ("cosim.results.ring_summary", "cosim.sumo.ring_traffic"): "placements (where the ring's cars start)",
+    ("cosim.results.string_summary", "cosim.hosts"): "V2V_CONTROLLERS (which blocks beacon)",
+}
+
+
+def layer_of(module: str) -> int:
+    """The index in LAYERS (0: top) of the layer whose longest prefix names `module`."""
+    best, best_len = None, -1
+    for i, (_, prefixes) in enumerate(LAYERS):
+        for p in prefixes:
+            if (module == p or module.startswith(p + ".")) and len(p) > best_len:
+                best, best_len = i, len(p)
+    if best is None:
+        raise AssertionError(f"{module} is in no layer: add it to LAYERS")
+    return best
+
+
+def modules() -> dict[str, Path]:
+    out = {}
+    for p in sorted(ROOT.rglob("*.py")):
+        parts = p.relative_to(ROOT.parent).with_suffix("").parts
+        out[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = p
+    return out
+
+
+def imports(name: str, path: Path, known: dict[str, Path]) -> set[str]:
+    """The cosim modules that module `name` (at `path`) imports, anywhere in its source."""
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.Import):
+            found.update(a.name for a in node.names if a.name.split(".")[0] == "cosim")
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")[: len(package.split(".")) - node.level + 1]
+                target = ".".join(base + ([node.module] if node.module else []))
+            else:
+                target = node.module or ""
+            if target.split(".")[0] != "cosim":
+                continue
+            for a in node.names:  # `from . import x` imports the module x where there is one
+                found.add(f"{target}.{a.name}" if f"{target}.{a.name}" in known else target)
+    return found
+
+
+def upward() -> set[tuple[str, str]]:
+    known = modules()
+    return {(name, target) for name, path in known.items() for target in imports(name, path, known)
+            if layer_of(target) < layer_of(name)}
+
+
+def test_every_module_is_in_a_layer():
+    for name in modules():
+        layer_of(name)
+
+
+def test_no_module_imports_one_above_it():
+    new = sorted(upward() - set(STILL_UP))
+    assert not new, "imports of a module above: " + ", ".join(f"{a} -> {b} ({LAYERS[layer_of(b)][0]})" for a, b in new)
+
+
+def test_the_list_of_imports_still_upward_is_true():
+    gone = sorted(set(STILL_UP) - upward())
+    assert not gone, "no longer imported (delete from STILL_UP): " + ", ".join(f"{a} -> {b}" for a, b in gone)
+
+
+@pytest.mark.parametrize("source, expected", [
+    ("from ..runner import lead_onset", {"cosim.runner"}),  # a lazy import, relative: an arrow too
+    ("from cosim.sumo import bridge", {"cosim.sumo.bridge"}),
+    ("import cosim.hosts", {"cosim.hosts"}),
+    ("from .writer import LogWriter", {"cosim.results.writer"}),
+])
+def test_imports_are_read_as_python_resolves_them(tmp_path, source, expected):
+    """So that the check can fail: the reader finds relative, absolute and lazy imports."""
+    f = tmp_path / "m.py"
+    f.write_text(f"def later():\n    {source}\n")
+    assert imports("cosim.results.m", f, modules()) == expected
+    assert ("cosim.results.m", "cosim.runner") not in STILL_UP  # and such an import would be refused
+    if expected == {"cosim.runner"}:
+        assert layer_of("cosim.runner") < layer_of("cosim.results.m")
