@@ -16,8 +16,9 @@ hosts is a list of groups, each a block of consecutive string positions (front f
 * `SumoDriven`: hosts that SUMO drives with one of its own car-following models (ACC, CACC,
   Krauss, IDM); cosim only observes and logs them.
 
-`GROUPS` maps every controller name a scenario may use to its `GroupKind`, which builds the
-group; a new law is a new entry (and a new Controller class), not a new branch in shared code.
+`GROUPS` maps every controller name a scenario may use (cosim.kinds, where what each name is
+is data) to its `GroupKind`, which builds the group; a new law is a new name there, a new
+Controller class and a builder here, not a new branch in shared code.
 
 Where the controller and plant kernels compose (an EDACC on either plant, compiled path),
 `HostGroup.step` makes one compiled call for the checks, the EDACC and the LLC + plant
@@ -40,8 +41,18 @@ from .control.cacc import CACC, CACCParams
 from .control.edacc import EDACC, Decision, Measurements
 from .control.fused import fuse
 from .control.params import ControllerParams
-from .control.plants import PLANTS, make_plant
-from .timing import check_steps  # noqa: F401  (re-exported: cosim.scenario.model imports it from here)
+from .control.plants import make_plant
+from .kinds import (
+    CONTROLLERS,
+    EDACC_CONFIGS,
+    HOST_STARTS,
+    KINDS,
+    PLANTS,
+    V2V_CONTROLLERS,
+    ControllerKind,
+    controller_kind,
+)
+from .timing import check_steps  # noqa: F401  (re-exported)
 from .v2v import ChannelParams, V2VChannel
 from .vehicle.params import VehicleParams, preset
 
@@ -51,7 +62,7 @@ FULL_THROTTLE = 1.0 - 1e-9
 
 __all__ = ["GROUPS", "CONTROLLERS", "EDACC_CONFIGS", "PLANTS", "Block", "CACCGroup", "Group", "HostBlock", "radar_partners",
            "HostGroup", "HostStep", "SumoDriven", "V2V_CONTROLLERS",
-           "GroupKind", "HOST_STARTS", "build_group", "build_groups", "check_steps", "cosim_driven", "group_kind", "group_slices",
+           "BUILDERS", "GroupKind", "HOST_STARTS", "build_group", "build_groups", "check_steps", "cosim_driven", "group_kind", "group_slices",
            "sumo_driven"]
 
 
@@ -247,18 +258,24 @@ GroupFactory = Callable[..., Group]  # (block, vehicle, v0, dt_plant, *, seed, s
 
 @dataclass(frozen=True)
 class GroupKind:
-    """How a controller name becomes a group: `build(block, vehicle, v0, dt_plant, seed=, stream=)`.
+    """How a controller name becomes a group: `build(block, vehicle, v0, dt_plant, seed=, stream=)`,
+    and what the name is (`kind`, cosim.kinds: SUMO's model that drives the hosts, V2V)."""
 
-    `sumo_model` names SUMO's car-following model that drives the hosts (their vType's
-    carFollowModel), "" when cosim drives them; `v2v`: the hosts beacon their a_des to the
-    vehicle behind (a CACCGroup)."""
-
+    kind: ControllerKind
     build: GroupFactory
-    sumo_model: str = ""
-    v2v: bool = False
+
+    @property
+    def sumo_model(self) -> str:
+        """SUMO's car-following model that drives the hosts (their vType's carFollowModel), "" when cosim drives them."""
+        return self.kind.sumo_model
+
+    @property
+    def v2v(self) -> bool:
+        """The hosts beacon their a_des to the vehicle behind (a CACCGroup)."""
+        return self.kind.v2v
 
 
-def cosim_driven(controller: type) -> GroupKind:
+def cosim_driven(controller: type) -> GroupFactory:
     """Hosts that cosim drives: `controller(params, n)` (a Controller class) on the block's plant."""
 
     def build(block: Block, vehicle: VehicleParams, v0: np.ndarray, dt_plant: float, **_) -> HostGroup:
@@ -268,56 +285,45 @@ def cosim_driven(controller: type) -> GroupKind:
         return HostGroup(controller(block.params.for_plant(plant.actuator_lag), v0.size), plant,
                          label=block.controller, set_speed=block.set_speed)
 
-    return GroupKind(build)
+    return build
 
 
-def sumo_driven(model: str) -> GroupKind:
-    """Hosts that SUMO drives with its car-following model `model`; cosim observes them."""
-
-    def build(block: Block, vehicle: VehicleParams, v0: np.ndarray, dt_plant: float, **_) -> SumoDriven:
-        return SumoDriven(v0.size, sumo_model=model, label=block.controller, set_speed=block.set_speed,
-                          sumo_params=tuple(getattr(block, "sumo", ())))
-
-    return GroupKind(build, sumo_model=model)
+def sumo_driven(block: Block, vehicle: VehicleParams, v0: np.ndarray, dt_plant: float, **_) -> SumoDriven:
+    """Hosts that SUMO drives with the car-following model of their controller name (cosim.kinds); cosim observes them."""
+    return SumoDriven(v0.size, sumo_model=controller_kind(block.controller).sumo_model, label=block.controller,
+                      set_speed=block.set_speed, sumo_params=tuple(getattr(block, "sumo", ())))
 
 
-def cacc_driven() -> GroupKind:
+def cacc_driven(block: Block, vehicle: VehicleParams, v0: np.ndarray, dt_plant: float, *, seed: int = 42,
+                stream: int = 0) -> CACCGroup:
     """Hosts with Ploeg's CACC over the block's V2V channel, on the block's plant."""
-
-    def build(block: Block, vehicle: VehicleParams, v0: np.ndarray, dt_plant: float, *, seed: int = 42,
-              stream: int = 0) -> CACCGroup:
-        plant = make_plant(block.plant, vehicle, v0, dt_plant=dt_plant, tau=block.tau)
-        params = getattr(block, "cacc", None) or CACCParams.from_controller(block.params)
-        return CACCGroup(CACC(params, v0.size), plant, getattr(block, "v2v", ChannelParams()), seed=seed,
-                         stream=stream, label=block.controller, set_speed=block.set_speed)
-
-    return GroupKind(build, v2v=True)
+    plant = make_plant(block.plant, vehicle, v0, dt_plant=dt_plant, tau=block.tau)
+    params = getattr(block, "cacc", None) or CACCParams.from_controller(block.params)
+    return CACCGroup(CACC(params, v0.size), plant, getattr(block, "v2v", ChannelParams()), seed=seed,
+                     stream=stream, label=block.controller, set_speed=block.set_speed)
 
 
-# controller name -> the group it builds; the scenario's `controller` choices are these keys.
-# edacc, acc and cc are one upper controller (EDACC) in three configurations (ControllerParams
-# .for_controller, carried by block.params); cacc is Ploeg's CACC over V2V; the others are
-# SUMO's own models (their vTypes: cosim.sumo.additional.SUMO_MODELS, docs/sumo_models.md).
-GROUPS: dict[str, GroupKind] = {
+# controller name -> what builds its group.  The names, and what each is, are cosim.kinds.KINDS (the
+# scenario's `controller` choices): edacc, acc and cc are one upper controller (EDACC) in three
+# configurations (ControllerParams.for_controller, carried by block.params); cacc is Ploeg's CACC over
+# V2V; the others are SUMO's own models (their vTypes: cosim.sumo.additional.SUMO_MODELS,
+# docs/sumo_models.md).  A new law is a new name in KINDS, a Controller class and a line here.
+BUILDERS: dict[str, GroupFactory] = {
     "edacc": cosim_driven(EDACC),
     "acc": cosim_driven(EDACC),
     "cc": cosim_driven(EDACC),
-    "cacc": cacc_driven(),
-    "sumo-acc": sumo_driven("ACC"),
-    "sumo-cacc": sumo_driven("CACC"),
-    "krauss": sumo_driven("Krauss"),
-    "idm": sumo_driven("IDM"),
+    "cacc": cacc_driven,
+    "sumo-acc": sumo_driven,
+    "sumo-cacc": sumo_driven,
+    "krauss": sumo_driven,
+    "idm": sumo_driven,
 }
-CONTROLLERS: tuple[str, ...] = tuple(GROUPS)
-EDACC_CONFIGS: tuple[str, ...] = ("edacc", "acc", "cc")  # ControllerParams.for_controller's names
-V2V_CONTROLLERS: tuple[str, ...] = tuple(k for k, g in GROUPS.items() if g.v2v)
+GROUPS: dict[str, GroupKind] = {name: GroupKind(kind, BUILDERS[name]) for name, kind in KINDS.items()}
 
 
 def group_kind(controller: str) -> GroupKind:
-    try:
-        return GROUPS[controller]
-    except KeyError:
-        raise ValueError(f"controller must be one of {CONTROLLERS}, not {controller!r}") from None
+    controller_kind(controller)  # the one message for an unknown name
+    return GROUPS[controller]
 
 
 def build_group(block: Block, v0, dt_plant: float = 0.01, *, seed: int = 42, stream: int = 0) -> Group:
@@ -327,9 +333,6 @@ def build_group(block: Block, v0, dt_plant: float = 0.01, *, seed: int = 42, str
     v0 = np.broadcast_to(np.asarray(v0, float), (block.count,)).copy()
     vehicle = preset(block.vehicle) if isinstance(block.vehicle, str) else block.vehicle
     return kind.build(block, vehicle, v0, dt_plant, seed=seed, stream=stream)
-
-
-HOST_STARTS = ("standby", "engaged")  # the scenario's hosts.start
 
 
 def build_groups(blocks: Sequence[Block], v0: float, dt_plant: float = 0.01, start: str = "standby", *,

@@ -140,8 +140,14 @@ def test_the_cosim_command_exits_with_main_s_code_and_flushes(tmp_path):
 @pytest.mark.skipif(importlib.util.find_spec("coverage") is None, reason="coverage is not installed here")
 def test_the_cosim_command_does_not_import_coverage(tmp_path):
     # cosim.cli.entry keeps coverage out: numba's import would load it (0.04 s of every run) where it is installed
+    # (validate itself imports no numba, tests/test_groups.py: a run's warm-up does, here inside main)
     code = ("import atexit, sys\n"
             "from cosim import cli\n"
+            "validate = cli.main\n"
+            "def main():\n"
+            "    import numba  # noqa: F401\n"
+            "    return validate()\n"
+            "cli.main = main\n"
             "atexit.register(lambda: print('coverage' in sys.modules, 'numba' in sys.modules, flush=True))\n"
             "sys.argv = ['cosim', 'validate', 'paper_fig5']\n"
             "cli.entry()\n")

@@ -8,7 +8,16 @@ import pytest
 from cosim.control.edacc import EDACC, Measurements
 from cosim.control.params import ControllerParams
 from cosim.control.plants import DrivelineVehicle, LagVehicle
-from cosim.hosts import CONTROLLERS, GROUPS, HostBlock, HostGroup, SumoDriven, build_group, build_groups, group_slices
+from cosim.hosts import (
+    CONTROLLERS,
+    GROUPS,
+    HostBlock,
+    HostGroup,
+    SumoDriven,
+    build_group,
+    build_groups,
+    group_slices,
+)
 from cosim.scenario import model
 
 
@@ -53,3 +62,35 @@ def test_a_string_is_consecutive_groups():
     assert [type(g) for g in groups] == [HostGroup, HostGroup, SumoDriven]
     assert isinstance(groups[0].plant, DrivelineVehicle) and isinstance(groups[1].plant, LagVehicle)
     assert group_slices(groups) == [slice(0, 2), slice(2, 5), slice(5, 6)]
+
+
+def test_the_plants_are_exactly_the_scenario_s_and_count_the_lag_the_kinds_say():
+    """cosim.kinds names the plants and their lag rule for the scenario's checks, before anything
+    is built; the built plant's actuator_lag is the same number (the driveline's lag is its own)."""
+    from cosim.control.plants import PLANT_TYPES, make_plant
+    from cosim.kinds import PLANTS, plant_lag
+    from cosim.vehicle.params import paper_car
+
+    assert tuple(PLANT_TYPES) == PLANTS == model.PLANTS == ("driveline", "lag")
+    for tau in (0.05, 0.5, 1.7):
+        assert plant_lag("lag", tau) == make_plant("lag", paper_car(), [20.0], tau=tau).actuator_lag == tau
+        assert plant_lag("driveline", tau) == make_plant("driveline", paper_car(), [20.0], tau=tau).actuator_lag == 0.0
+    with pytest.raises(KeyError):
+        plant_lag("bicycle", 0.5)
+
+
+def test_reading_a_scenario_builds_no_controller_and_compiles_nothing():
+    """The scenario takes the names from cosim.kinds: loading and checking one imports no host group,
+    plant, sensor suite or numba (cosim validate stays quick; tests/test_layers.py; the EDACC's module
+    still comes in with the CACC's parameters, tests/test_layers.py's STILL_UP)."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    code = ("import sys; from cosim.scenario.check import validate_all; validate_all(sys.argv[1]); "
+            "print(sorted(m for m in ('numba', 'cosim.hosts', 'cosim.control.plants', "
+            "'cosim.sensors.suite', 'cosim.vehicle.kernels') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code, str(root / "scenarios" / "paper_fig5.toml")],
+                         capture_output=True, text=True, cwd=root, check=True)
+    assert out.stdout.strip() == "[]", out.stdout + out.stderr

@@ -8,7 +8,9 @@ channel, the host events, the lead profiles) sit in the data layer with the scen
 results.  A module belongs to the layer of its longest matching prefix.
 
 Every import of a cosim module by another is read from the source (module-level and inside
-functions alike: a lazy import is an arrow too) and checked.  `STILL_UP` lists the upward imports
+functions alike: a lazy import is an arrow too) and checked, and so is what the packages on the
+way run: importing cosim.sensors.faults runs cosim/sensors/__init__.py, whose own imports count
+as the importer's.  `STILL_UP` lists the upward imports
 that are still there, each with what it needs; the test fails on any other upward import, and on
 an entry of `STILL_UP` that is gone (the list stays true)."""
 
@@ -39,11 +41,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
 
 # (importer, imported): what each still needs from above.  Move the shared thing down, then delete its line.
 STILL_UP: dict[tuple[str, str], str] = {
-    ("cosim.scenario.model", "cosim.hosts"): "the controller and plant names, the host starts, group_kind",
-    ("cosim.scenario.params", "cosim.hosts"): "the controller names",
-    ("cosim.scenario.check", "cosim.hosts"): "group_kind (which controllers SUMO drives)",
     ("cosim.scenario.model", "cosim.control.cacc"): "CACCParams and CACC_SETTABLE, beside the CACC law",
-    ("cosim.scenario.model", "cosim.control.plants"): "plant_lag (the lag d_min counts, per plant class)",
     ("cosim.scenario.model", "cosim.sumo.networks"): "the network catalogue: MAX_LANES, MIN_ZONE_LENGTH, "
                                                      "RING_DEFAULT_CIRCUMFERENCE, NetworkError, network()",
     ("cosim.scenario.check", "cosim.sumo.networks"): "network() and NetworkInfo, for the network checks",
@@ -54,7 +52,6 @@ STILL_UP: dict[tuple[str, str], str] = {
     ("cosim.scenario.check", "cosim.sumo.ring_traffic"): "network_size (the ring's room for its cars)",
     ("cosim.scenario.model", "cosim.sumo.osm"): "the OSM motorways' host routes",
     ("cosim.results.ring_summary", "cosim.sumo.ring_traffic"): "placements (where the ring's cars start)",
-    ("cosim.results.string_summary", "cosim.hosts"): "V2V_CONTROLLERS (which blocks beacon)",
 }
 
 
@@ -80,9 +77,13 @@ def modules() -> dict[str, Path]:
 
 def imports(name: str, path: Path, known: dict[str, Path]) -> set[str]:
     """The cosim modules that module `name` (at `path`) imports, anywhere in its source."""
+    return imports_of(name, path, path.read_text(encoding="utf-8"), known)
+
+
+def imports_of(name: str, path: Path, source: str, known: dict[str, Path]) -> set[str]:
     package = name if path.name == "__init__.py" else name.rpartition(".")[0]
     found = set()
-    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+    for node in ast.walk(ast.parse(source)):
         if isinstance(node, ast.Import):
             found.update(a.name for a in node.names if a.name.split(".")[0] == "cosim")
         elif isinstance(node, ast.ImportFrom):
@@ -98,10 +99,30 @@ def imports(name: str, path: Path, known: dict[str, Path]) -> set[str]:
     return found
 
 
-def upward() -> set[tuple[str, str]]:
-    known = modules()
-    return {(name, target) for name, path in known.items() for target in imports(name, path, known)
-            if layer_of(target) < layer_of(name)}
+def eager(package: str, known: dict[str, Path]) -> set[str]:
+    """What importing `package` runs: the cosim modules its __init__.py imports at module level."""
+    path = known[package]
+    if path.name != "__init__.py":
+        return set()
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    top = ast.Module(body=[n for n in tree.body if isinstance(n, (ast.Import, ast.ImportFrom))], type_ignores=[])
+    return imports_of(package, path, ast.unparse(top), known)
+
+
+def upward(known: dict[str, Path] | None = None) -> set[tuple[str, str]]:
+    known = modules() if known is None else known
+    found = set()
+    for name, path in known.items():
+        for target in imports(name, path, known):
+            parts = target.split(".")
+            # the target, and each package on the way that the importer is not inside (its __init__ runs)
+            ways = [target] + [".".join(parts[:i]) for i in range(2, len(parts))
+                               if not name.startswith(".".join(parts[:i]) + ".") and ".".join(parts[:i]) in known]
+            for way in ways:
+                runs = {way} if way == target else eager(way, known)
+                if any(layer_of(m) < layer_of(name) for m in runs):
+                    found.add((name, way))
+    return found
 
 
 def test_every_module_is_in_a_layer():
@@ -133,3 +154,17 @@ def test_imports_are_read_as_python_resolves_them(tmp_path, source, expected):
     assert ("cosim.results.m", "cosim.runner") not in STILL_UP  # and such an import would be refused
     if expected == {"cosim.runner"}:
         assert layer_of("cosim.runner") < layer_of("cosim.results.m")
+
+
+def test_what_a_package_runs_on_the_way_counts(tmp_path):
+    """Importing cosim.sensors.faults runs cosim/sensors/__init__.py: were it to import the suite (a
+    module of the hosts' layer), the scenario's import of the radar's parameters would reach above."""
+    known = modules()
+    assert eager("cosim.sensors", known) == {"cosim.sensors.faults", "cosim.sensors.radar"}  # data only
+    assert ("cosim.scenario.model", "cosim.sensors") not in upward(known)
+    pkg = tmp_path / "sensors"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("from .faults import FaultSpec\nfrom .suite import SensorSuite\n")
+    changed = {**known, "cosim.sensors": pkg / "__init__.py"}
+    assert eager("cosim.sensors", changed) == {"cosim.sensors.faults", "cosim.sensors.suite"}
+    assert ("cosim.scenario.model", "cosim.sensors") in upward(changed)

@@ -456,7 +456,8 @@ def test_engage_starts_at_equilibrium_without_a_coasting_pulse(compiled, law):
 def test_plants_take_an_overridden_speed_and_report_their_lag():
     """set_speed (the world overrode the speed) becomes the state, never negative; d_min's actuator
     lag is the lag plant's tau (Eq. 12) and none for the driveline (its brake lag is in reaction_time)."""
-    from cosim.control.plants import LagVehicle, make_plant, plant_lag
+    from cosim.control.plants import LagVehicle, make_plant
+    from cosim.kinds import plant_lag
 
     car = vp.paper_car()
     for kind in ("driveline", "lag"):

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..kinds import PLANT_KINDS, PLANTS
 from ..vehicle.driveline import DrivelinePlant, LagPlant
 from ..vehicle.jit import as_flags, as_floats, use_compiled
 from ..vehicle.params import VehicleParams
@@ -55,10 +56,7 @@ class DrivelineVehicle(_ModelPlant):
     kind = "driveline"
     actuator_lag = 0.0  # s, d_min's extra lag: none beyond ControllerParams.reaction_time (its brake lag)
 
-    @staticmethod
-    def lag_for(tau: float) -> float:
-        """s: no lag beyond reaction_time (the block's tau is the lag plant's only)."""
-        return 0.0
+    lag_for = staticmethod(PLANT_KINDS["driveline"].lag_for)  # s: none beyond reaction_time (cosim.kinds)
 
     def __init__(self, vehicle: VehicleParams, v0, *, dt_plant: float = 0.01, compiled: bool | None = None):
         self.vehicle = vehicle
@@ -119,10 +117,7 @@ class LagVehicle(_ModelPlant):
             self._rec = kernels.vehicle_record(vehicle, dt_plant)
             self._e = np.exp(-self.model.dt / self.model.tau)  # as LagPlant.advance computes it
 
-    @staticmethod
-    def lag_for(tau: float) -> float:
-        """s: the lag d_min must count, the time constant tau (Eq. 12)."""
-        return float(tau)
+    lag_for = staticmethod(PLANT_KINDS["lag"].lag_for)  # s: the time constant tau (Eq. 12; cosim.kinds)
 
     @property
     def actuator_lag(self) -> float:
@@ -151,14 +146,7 @@ class LagVehicle(_ModelPlant):
         return Actuation(out[1], out[2], out[3], m.gear + 1, out[0])
 
 
-PLANT_TYPES: dict[str, type] = {"driveline": DrivelineVehicle, "lag": LagVehicle}
-PLANTS: tuple[str, ...] = tuple(PLANT_TYPES)  # the scenario's `plant` choices
-
-
-def plant_lag(kind: str, tau: float) -> float:
-    """s: the actuator lag d_min counts for hosts on plant `kind` with lag time constant `tau`
-    (what the built plant's `actuator_lag` will be; for checks before anything is built)."""
-    return PLANT_TYPES[kind].lag_for(tau)
+PLANT_TYPES: dict[str, type] = {"driveline": DrivelineVehicle, "lag": LagVehicle}  # one for each of PLANTS
 
 
 def make_plant(kind: str, vehicle: VehicleParams, v0, *, dt_plant: float = 0.01, tau: float = 0.5,

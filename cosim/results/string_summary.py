@@ -167,7 +167,7 @@ def variant_string(sc, part: Path, variant: str | None = None) -> dict | None:
     """variants.NAME.string of the summary, from the part log at `part` of `variant` (None: any of
     the scenario's variants decides whether the lead beacons over V2V); None without a string."""
     from ..analysis.string_stability import string_metrics
-    from ..hosts import V2V_CONTROLLERS
+    from ..kinds import V2V_CONTROLLERS
 
     part = Path(part)
     if not part.is_file():

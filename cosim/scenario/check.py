@@ -33,6 +33,7 @@ import math
 import os
 from pathlib import Path
 
+from ..kinds import controller_kind
 from ..profiles import LeadProfile, Piecewise
 from ..sumo import additional as addl
 from ..sumo.networks import NetworkError, NetworkInfo, network
@@ -325,9 +326,7 @@ def _why(t: addl.HostType) -> str:
 
 def _block_types(v) -> list[addl.HostType]:
     """The vType of each block of a variant, as the bridge gives them (cosim.sumo.bridge.host_types)."""
-    from ..hosts import group_kind
-
-    return [addl.host_type(j, length=preset(b.vehicle).length, car_follow_model=group_kind(b.controller).sumo_model,
+    return [addl.host_type(j, length=preset(b.vehicle).length, car_follow_model=controller_kind(b.controller).sumo_model,
                            time_headway=b.params.time_headway, set_speed=b.set_speed, a_max=b.params.a_max,
                            a_min=b.params.a_min, standstill_gap=b.params.standstill_gap,
                            comfort_decel=b.params.comfort_decel, sumo_params=tuple(getattr(b, "sumo", ())))

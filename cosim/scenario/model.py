@@ -28,13 +28,13 @@ import numpy as np
 
 from ..control.cacc import CACC_SETTABLE, CACCParams
 from ..control.params import ControllerParams
-from ..control.plants import plant_lag
 from ..events import KINDS as EVENT_KINDS
 from ..events import HostEvent
-from ..hosts import CONTROLLERS, HOST_STARTS, PLANTS, V2V_CONTROLLERS, check_steps, group_kind
+from ..kinds import CONTROLLERS, HOST_STARTS, PLANTS, V2V_CONTROLLERS, controller_kind, plant_lag
 from ..sensors.faults import FAULT_KINDS, FAULT_PARAMS, FaultSpec
 from ..sensors.radar import RADAR_MODELS, RadarParams
 from ..takeover import REACTION_TIME, TakeoverParams
+from ..timing import check_steps
 from ..profiles import (TIME_UNITS, BrakePulse, Chirp, LeadProfile, Phase, Piecewise, Sinusoid, Step, Trace,
                         initial_speed, load_trace, onset)
 from ..sumo.additional import tunables_of
@@ -62,7 +62,7 @@ from .schema import (
     positive,
 )
 
-# CONTROLLERS (the `controller` choices) are cosim.hosts.GROUPS's names
+# CONTROLLERS (the `controller` choices) are cosim.kinds.KINDS's names
 HOST_PLACEMENTS = ("insert", "take_over")  # hosts.placement (docs/traffic.md, "Placement by take-over")
 LEADER_CONTROLLERS = ("edacc", "acc", "cacc")  # cosim's own controllers that follow a leader (cc ignores it)
 
@@ -419,7 +419,7 @@ class Hosts:
     depart: float  # s, SUMO time at which the string is inserted
     radar_range: float  # m
     backstop: bool  # let SUMO's safe speed clip commands (speedMode 65)
-    start: str = "standby"  # "standby" | "engaged" (cosim.hosts.HOST_STARTS)
+    start: str = "standby"  # "standby" | "engaged" (cosim.kinds.HOST_STARTS)
     placement: str = "insert"  # "insert" | "take_over" (HOST_PLACEMENTS)
 
 
@@ -852,7 +852,7 @@ def from_dict(doc: dict[str, Any], path: Path) -> Scenario:
         variants = tuple(_with_stuck_time(v) for v in variants)
     for v in variants:
         for b in v.blocks:
-            if group_kind(b.controller).sumo_model and v0 > b.set_speed:
+            if controller_kind(b.controller).sumo_model and v0 > b.set_speed:
                 val.fail("hosts.speed", f"{v0:g} m/s is above the set speed {b.set_speed:g} m/s of variant "
                                         f"{v.name}'s {b.controller} hosts: SUMO's vehicle type has maxSpeed = the set "
                                         "speed and cannot be inserted faster")
@@ -1243,7 +1243,7 @@ def _v2v(val: Validator, base: dict, over: Any, where: str, step: float) -> dict
 def _model_tables(val: Validator, controller: str, sumo: dict, cacc: dict, keys: dict, where: str) -> None:
     """A block's `sumo` and `cacc` tables fit its controller: SUMO's attribute names of its model, and
     CACC_SETTABLE numbers (`keys` gives where each entry was set)."""
-    allowed = tunables_of(group_kind(controller).sumo_model)
+    allowed = tunables_of(controller_kind(controller).sumo_model)
     tables = (("sumo", sumo, bool(allowed), "SUMO-driven blocks (sumo-acc, sumo-cacc, krauss, idm)", list(allowed),
                f"not an attribute of {controller}'s SUMO model"),
               ("cacc", cacc, controller in V2V_CONTROLLERS, "cacc blocks", list(CACC_SETTABLE),

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from typing import Any, Callable
 
 from ..control.params import ControllerParams
-from ..hosts import EDACC_CONFIGS
+from ..kinds import EDACC_CONFIGS
 from ..units import G
 from .limits import MAX_ACCEL, MAX_DECEL, MAX_RADAR_RANGE, MAX_TIME_CONSTANT, MIN_A_MAX
 from .schema import Validator, did_you_mean, excerpt, key_excerpt, plain

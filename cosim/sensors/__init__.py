@@ -12,6 +12,16 @@ SeedSequence with its own spawn key (SENSOR_STREAM), as cosim.v2v does for the V
 
 from .faults import FAULT_KINDS, FaultSpec
 from .radar import AlphaBeta, DelayLine, RadarParams
-from .suite import SENSOR_STREAM, SensorSuite
+
+
+def __getattr__(name: str):
+    """The suite on first use (PEP 562): it reads the snapshot (cosim.sensing) and compiles its kernel,
+    so that the scenario reads the radar and fault parameters without them (tests/test_layers.py)."""
+    if name in ("SENSOR_STREAM", "SensorSuite"):
+        from . import suite
+
+        return getattr(suite, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = ["AlphaBeta", "DelayLine", "FAULT_KINDS", "FaultSpec", "RadarParams", "SENSOR_STREAM", "SensorSuite"]

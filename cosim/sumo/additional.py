@@ -81,7 +81,7 @@ class ModelMapping:
     """How cosim's settings of a block become the vType of SUMO's car-following `model`."""
 
     model: str  # SUMO's carFollowModel
-    controller: str  # the scenario's `controller` value that selects it (cosim.hosts.GROUPS)
+    controller: str  # the scenario's `controller` value that selects it (cosim.kinds.KINDS)
     attrs: tuple[Attr, ...]
     uses: frozenset[str]  # the ControllerParams fields the mapping reads; all others are ignored
     note: str = ""
