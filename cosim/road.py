@@ -21,6 +21,8 @@ from typing import Iterable
 import numpy as np
 
 MIN_ZONE_LENGTH = 1.0  # m, shorter zones are refused
+MAX_LANES = 8  # lanes of the largest own motorway or ring cosim builds (cosim.sumo.networks; a scenario bound)
+RING_DEFAULT_CIRCUMFERENCE = 230.0  # m, Sugiyama et al. (2008): 22 cars on a 230 m circuit
 _TOL = 1e-6  # m, zones closer than this do not overlap
 
 

@@ -80,9 +80,9 @@ def test_the_plants_are_exactly_the_scenario_s_and_count_the_lag_the_kinds_say()
 
 
 def test_reading_a_scenario_builds_no_controller_and_compiles_nothing():
-    """The scenario takes the names from cosim.kinds: loading and checking one imports no host group,
-    plant, sensor suite or numba (cosim validate stays quick; tests/test_layers.py; the EDACC's module
-    still comes in with the CACC's parameters, tests/test_layers.py's STILL_UP)."""
+    """The scenario takes the names from cosim.kinds and the parameters from their data modules: loading
+    and checking one imports no host group, controller law, plant, sensor suite or numba (cosim
+    validate stays quick; tests/test_layers.py)."""
     import subprocess
     import sys
     from pathlib import Path
@@ -90,7 +90,7 @@ def test_reading_a_scenario_builds_no_controller_and_compiles_nothing():
     root = Path(__file__).resolve().parents[1]
     code = ("import sys; from cosim.scenario.check import validate_all; validate_all(sys.argv[1]); "
             "print(sorted(m for m in ('numba', 'cosim.hosts', 'cosim.control.plants', "
-            "'cosim.sensors.suite', 'cosim.vehicle.kernels') if m in sys.modules))")
+            "'cosim.control.edacc', 'cosim.control.cacc', 'cosim.sensors.suite', 'cosim.vehicle.kernels') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code, str(root / "scenarios" / "paper_fig5.toml")],
                          capture_output=True, text=True, cwd=root, check=True)
     assert out.stdout.strip() == "[]", out.stdout + out.stderr

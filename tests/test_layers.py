@@ -36,21 +36,19 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
               "cosim.road", "cosim.units", "cosim.resources", "cosim.timing", "cosim.refuse", "cosim.stepgc",
               "cosim._data", "cosim.control.params", "cosim.control.modes", "cosim.vehicle.params",
               "cosim.vehicle.engine", "cosim.sensors.faults", "cosim.sensors.radar", "cosim.takeover", "cosim.v2v",
-              "cosim.events")),
+              "cosim.events",
+              # the vTypes of SUMO's own models and the additional file's XML: shared by the scenario's checks
+              # (insertion gaps) and the bridge (the file it hands SUMO); text, as cosim.results.writer's files
+              "cosim.sumo.additional")),
 )
 
 # (importer, imported): what each still needs from above.  Move the shared thing down, then delete its line.
 STILL_UP: dict[tuple[str, str], str] = {
-    ("cosim.scenario.model", "cosim.control.cacc"): "CACCParams and CACC_SETTABLE, beside the CACC law",
-    ("cosim.scenario.model", "cosim.sumo.networks"): "the network catalogue: MAX_LANES, MIN_ZONE_LENGTH, "
-                                                     "RING_DEFAULT_CIRCUMFERENCE, NetworkError, network()",
+    ("cosim.scenario.model", "cosim.sumo.networks"): "network(), the main route the penetration draw reads at load",
+    ("cosim.scenario.model", "cosim.sumo.osm"): "the OSM demand's cars, which the penetration draw picks at load",
     ("cosim.scenario.check", "cosim.sumo.networks"): "network() and NetworkInfo, for the network checks",
-    ("cosim.scenario.sumo_options", "cosim.sumo.networks"): "the SUMO binary, to ask it which options exist",
-    ("cosim.scenario.model", "cosim.sumo.additional"): "tunables_of (the vType keys of SUMO's own models)",
-    ("cosim.scenario.check", "cosim.sumo.additional"): "the vType checks of SUMO-driven blocks",
     ("cosim.scenario.model", "cosim.sumo.ring_traffic"): "HUMAN_LENGTH and HUMAN_MODELS of the ring's drivers",
     ("cosim.scenario.check", "cosim.sumo.ring_traffic"): "network_size (the ring's room for its cars)",
-    ("cosim.scenario.model", "cosim.sumo.osm"): "the OSM motorways' host routes",
     ("cosim.results.ring_summary", "cosim.sumo.ring_traffic"): "placements (where the ring's cars start)",
 }
 

@@ -52,80 +52,14 @@ Beyond Ploeg, so that it can run in traffic (cosim's additions, documented in do
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
 from ..v2v import Received
 from .edacc import Decision, Measurements
 from .modes import Mode
-from .params import ControllerParams, check_field_types
-
-
-@dataclass(frozen=True)
-class CACCParams:
-    time_headway: float = 0.5  # s, h (the issue's CACC study); Ploeg 2011 drove h = 0.7 s
-    standstill_gap: float = 5.0  # m, d0 (as cosim's EDACC, ControllerParams.standstill_gap)
-    kp: float = 0.2  # 1/s^2, k_p, Ploeg et al. 2011
-    kd: float = 0.7  # 1/s, k_d, Ploeg et al. 2011
-    timeout: float = 0.3  # s: degraded when the last beacon is older (3 beacon periods at 10 Hz; cosim's choice)
-    degraded_time_headway: float | None = None  # s, h while degraded; None: keep h (the issue: "unless configured")
-    headway_rate: float = 0.2  # s/s, how fast the effective h moves to a new target (cosim's choice)
-    speed_gain: float = 2.0 / 3.0  # 1/s, k_v of the cruise term (cosim's EDACC k_p, ControllerParams.kp)
-    comfort_decel: float = 1.5  # m/s^2, the cruise term never asks for more braking (as the EDACC)
-    radar_range: float = 150.0  # m (as the EDACC)
-    # safety brake, d_min as the EDACC's (paper Sec. 3.1): floor + t_r v + closing^2 / (2 b_max)
-    min_gap_floor: float = 2.0  # m
-    reaction_time: float = 0.3  # s
-    max_decel: float = 4.9  # m/s^2
-    a_min: float = -4.9  # m/s^2 (paper Sec. 3.1)
-    a_max: float = 2.45  # m/s^2 (paper Sec. 3.1)
-
-    def __post_init__(self) -> None:
-        check_field_types(self, "CACCParams:")  # first: the ranges below compare numbers
-        checks = {
-            "time_headway": self.time_headway > 0,
-            "standstill_gap": self.standstill_gap >= 0,
-            "kp": self.kp > 0,
-            "kd": self.kd > 0,
-            "timeout": self.timeout > 0,
-            "degraded_time_headway": self.degraded_time_headway is None or self.degraded_time_headway > 0,
-            "headway_rate": self.headway_rate > 0,
-            "speed_gain": self.speed_gain > 0,
-            "comfort_decel": self.comfort_decel > 0,
-            "radar_range": self.radar_range > 0,
-            "min_gap_floor": self.min_gap_floor >= 0,
-            "reaction_time": self.reaction_time >= 0,
-            "max_decel": self.max_decel > 0,
-            "a_min": self.a_min < 0,
-            "a_max": self.a_max > 0,
-        }
-        for name, ok in checks.items():
-            if not ok:
-                raise ValueError(f"CACCParams: {name} = {getattr(self, name)!r} is out of range")
-
-    def with_(self, **kw) -> "CACCParams":
-        return replace(self, **kw)
-
-    @classmethod
-    def from_controller(cls, p: "ControllerParams", **kw) -> "CACCParams":
-        """The CACC of a scenario block: the spacing, sensing and limits of the block's
-        ControllerParams `p` (the same as an EDACC host's), Ploeg's gains and the V2V timeout
-        from `kw` (CACC_SETTABLE fields).  `p.kp`, the EDACC's cruise gain, is the cruise term's k_v."""
-        shared = dict(time_headway=p.time_headway, standstill_gap=p.standstill_gap, speed_gain=p.kp,
-                      comfort_decel=p.comfort_decel, radar_range=p.radar_range, min_gap_floor=p.min_gap_floor,
-                      reaction_time=p.reaction_time, max_decel=p.max_decel, a_min=p.a_min, a_max=p.a_max)
-        return cls(**{**shared, **kw})
-
-
-# the CACCParams fields a scenario sets in a block's `cacc` table (the others come from `params`,
-# CACCParams.from_controller; `timeout` from the `v2v` table)
-CACC_SETTABLE: dict[str, str] = {
-    "kp": "1/s^2, k_p on the spacing error (Ploeg et al. 2011: 0.2)",
-    "kd": "1/s, k_d on its rate (Ploeg et al. 2011: 0.7)",
-    "degraded_time_headway": "s, h while degraded (default: keep h)",
-    "headway_rate": "s/s, how fast the effective h moves to a new target (0.2)",
-}
+from .params import CACC_SETTABLE, CACCParams, ControllerParams  # noqa: F401 (CACC_SETTABLE re-exported)
 
 
 @dataclass

@@ -26,8 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from ..control.cacc import CACC_SETTABLE, CACCParams
-from ..control.params import ControllerParams
+from ..control.params import CACC_SETTABLE, CACCParams, ControllerParams
 from ..events import KINDS as EVENT_KINDS
 from ..events import HostEvent
 from ..kinds import CONTROLLERS, HOST_STARTS, PLANTS, V2V_CONTROLLERS, controller_kind, plant_lag
@@ -35,10 +34,10 @@ from ..sensors.faults import FAULT_KINDS, FAULT_PARAMS, FaultSpec
 from ..sensors.radar import RADAR_MODELS, RadarParams
 from ..takeover import REACTION_TIME, TakeoverParams
 from ..timing import check_steps
+from ..road import MAX_LANES, MIN_ZONE_LENGTH, RING_DEFAULT_CIRCUMFERENCE, NetworkError, SpeedZone, sumo_home
 from ..profiles import (TIME_UNITS, BrakePulse, Chirp, LeadProfile, Phase, Piecewise, Sinusoid, Step, Trace,
                         initial_speed, load_trace, onset)
 from ..sumo.additional import tunables_of
-from ..sumo.networks import MAX_LANES, MIN_ZONE_LENGTH, RING_DEFAULT_CIRCUMFERENCE, NetworkError, SpeedZone, network
 from ..sumo.ring_traffic import HUMAN_LENGTH, HUMAN_MODELS
 from ..v2v import ChannelParams
 from ..vehicle.params import PRESETS, preset
@@ -676,6 +675,7 @@ def _penetration(val: Validator, d: dict, hosts: dict, route_files: list[Path]) 
     if rate is None:
         return None
     from ..sumo import osm
+    from ..sumo.networks import network
 
     net_name = d["scenario"]["network"]
     if net_name not in osm.available() or not tr["wheel_route_files"]:
@@ -826,8 +826,6 @@ def from_dict(doc: dict[str, Any], path: Path) -> Scenario:
             val.fail(f"traffic.route_files[{i}]", f"{problem}: {p}")
         route_files.append(p)
     if d["traffic"]["wheel_route_files"]:
-        from ..sumo.networks import sumo_home
-
         game = sumo_home() / "tools" / "game"
         for i, f in enumerate(d["traffic"]["wheel_route_files"]):
             p = game / f

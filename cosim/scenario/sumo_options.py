@@ -101,13 +101,13 @@ class Option:
 
 
 def sumo_binary() -> Path:
-    from ..sumo.networks import sumo_home
+    from ..road import sumo_home
 
     return sumo_home() / "bin" / ("sumo.exe" if sys.platform == "win32" else "sumo")
 
 
 def _env() -> dict[str, str]:
-    from ..sumo.networks import sumo_home
+    from ..road import sumo_home
 
     return {**os.environ, "SUMO_HOME": str(sumo_home())}
 

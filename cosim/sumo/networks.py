@@ -37,9 +37,18 @@ from typing import Any, Callable, Iterable, Sequence
 
 from ..resources import data_dir
 
-# SpeedZone, NetworkError, MIN_ZONE_LENGTH and sumo_home live in cosim.road; they are re-exported here because
-# the CLI, the scenario and tests/test_networks.py import them from this module.
-from ..road import MIN_ZONE_LENGTH, NetworkError, SpeedZone, check_zones, sumo_home  # noqa: F401
+# SpeedZone, NetworkError, MIN_ZONE_LENGTH, MAX_LANES, RING_DEFAULT_CIRCUMFERENCE and sumo_home live in
+# cosim.road (below the scenario, which reads them without this module); re-exported here because the CLI,
+# the bridge and tests/test_networks.py import them from this module.
+from ..road import (  # noqa: F401
+    MAX_LANES,
+    MIN_ZONE_LENGTH,
+    RING_DEFAULT_CIRCUMFERENCE,
+    NetworkError,
+    SpeedZone,
+    check_zones,
+    sumo_home,
+)
 
 # The plain XML of the own networks: sumo_networks/ at the top of the repository, shipped in the
 # wheel as package data (cosim.resources finds either).  Built networks go to cache_root().
@@ -94,7 +103,6 @@ class _Spec:
 
 
 MAX_LENGTH = 1_000_000.0  # m, the longest resizable road (1000 km; a string of 1000 hosts needs ~50 km)
-MAX_LANES = 8
 
 
 # The ramp route runs from the ramp to the end of the main carriageway: its tail is the tail of
@@ -137,9 +145,6 @@ def network(name: str, zones: Sequence[SpeedZone] = (), *, length: float | None 
     if (length is not None or lanes is not None) and not spec.resizable:
         raise NetworkError(f"{name}: only {', '.join(s.name for s in _SPECS if s.resizable)} can be resized")
     return _network(spec, zones, cache_dir, version=None, size=(length, lanes))
-
-
-RING_DEFAULT_CIRCUMFERENCE = 230.0  # m, Sugiyama et al. (2008): 22 cars on a 230 m circuit
 
 
 def describe_all(*, cache_dir: Path | None = None) -> list[NetworkInfo]:
