@@ -38,7 +38,7 @@ from ..road import MAX_LANES, MIN_ZONE_LENGTH, RING_DEFAULT_CIRCUMFERENCE, Netwo
 from ..profiles import (TIME_UNITS, BrakePulse, Chirp, LeadProfile, Phase, Piecewise, Sinusoid, Step, Trace,
                         initial_speed, load_trace, onset)
 from ..sumo.additional import tunables_of
-from ..sumo.ring_traffic import HUMAN_LENGTH, HUMAN_MODELS
+from ..humans import HUMAN_LENGTH, HUMAN_MODELS
 from ..v2v import ChannelParams
 from ..vehicle.params import PRESETS, preset
 from . import params as cp
@@ -486,7 +486,7 @@ class Ring:
     circumference: float  # m
     lanes: int
     vehicles: int  # cars per lane, hosts included
-    model: str  # SUMO car-following model of the human cars (ring_traffic.HUMAN_MODELS)
+    model: str  # SUMO car-following model of the human cars (cosim.humans.HUMAN_MODELS)
     params: dict[str, float]  # the model's vType attributes, every default filled in
     length: float  # m, human car length
     jitter: float  # m, spread of the start offsets
