@@ -30,7 +30,6 @@ import numpy as np
 
 from ..humans import HUMAN_LENGTH, HUMAN_MODELS, HumanAttr  # noqa: F401  (re-exported)
 
-
 HUMAN_TYPE = "cosim_ring_human"
 _FIXED = dict(speedFactor=1, speedDev=0)  # every human car the same (no random desired speed)
 
