@@ -14,7 +14,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, fields
 from typing import Callable
-from xml.sax.saxutils import quoteattr
+
+from ..xmlattr import quoteattr
 
 LEAD_TYPE = "cosim_lead"
 CUTIN_TYPE = "cosim_cutin"

@@ -24,11 +24,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from typing import Any, Mapping, Sequence
-from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
 from ..humans import HUMAN_LENGTH, HUMAN_MODELS, HumanAttr  # noqa: F401  (re-exported)
+from ..xmlattr import quoteattr
 
 HUMAN_TYPE = "cosim_ring_human"
 _FIXED = dict(speedFactor=1, speedDev=0)  # every human car the same (no random desired speed)
