@@ -98,12 +98,24 @@ class ZoneLimits:
 
 
 def sumo_home() -> Path:
-    """The SUMO installation of the eclipse-sumo wheel (``sumo.SUMO_HOME``)."""
-    try:
-        import sumo  # noqa: PLC0415  (lazy: importing sumo sets SUMO_HOME in os.environ)
-    except ImportError as exc:  # pragma: no cover - the wheel is a dependency
-        raise NetworkError("the eclipse-sumo package is not installed (pip install eclipse-sumo)") from exc
-    return Path(sumo.SUMO_HOME)
+    """The SUMO installation of the eclipse-sumo wheel (``sumo.SUMO_HOME``: the `sumo` package's folder).
+
+    Found without importing the package, whose import reads the wheel's version through
+    importlib.metadata (12 ms of `cosim validate`, python -X importtime; a run's numba imports
+    importlib.metadata anyway); as that import does,
+    SUMO_HOME and PROJ_LIB/PROJ_DATA are set in os.environ where they are not (SUMO's tools and
+    its geo-projection library read them), so that what follows sees the same environment."""
+    import importlib.util  # noqa: PLC0415
+    import os  # noqa: PLC0415
+
+    spec = importlib.util.find_spec("sumo")
+    if spec is None or not spec.submodule_search_locations:  # pragma: no cover - the wheel is a dependency
+        raise NetworkError("the eclipse-sumo package is not installed (pip install eclipse-sumo)")
+    home = os.path.dirname(spec.origin) if spec.origin else list(spec.submodule_search_locations)[0]
+    os.environ.setdefault("SUMO_HOME", home)
+    if not os.environ.get("PROJ_LIB") and not os.environ.get("PROJ_DATA"):
+        os.environ["PROJ_LIB"] = os.environ["PROJ_DATA"] = os.path.join(home, "data", "proj")
+    return Path(home)
 
 
 __all__ = ["MIN_ZONE_LENGTH", "NetworkError", "SpeedZone", "ZoneLimits", "check_zones", "sumo_home"]

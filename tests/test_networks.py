@@ -297,3 +297,23 @@ def test_the_checks_road_equals_sumolibs_reading(cache, name):
     for e in ref.getEdges():
         assert len(got[e.getID()]) == e.getLaneNumber()
         assert got[e.getID()] == tuple(ln.getLength() for ln in e.getLanes())
+
+
+def test_sumo_home_is_the_wheel_s_and_sets_what_its_import_sets():
+    """cosim.road.sumo_home finds the eclipse-sumo wheel without importing it (its import reads the
+    version through importlib.metadata) and leaves the environment as `import sumo` would."""
+    import os
+    import subprocess
+    import sys
+
+    code = ("import os, sys, json\n"
+            "from cosim.road import sumo_home\n"
+            "home = str(sumo_home()); mine = {k: os.environ.get(k) for k in ('SUMO_HOME', 'PROJ_LIB', 'PROJ_DATA')}\n"
+            "imported = 'sumo' in sys.modules\n"
+            "for k in mine: os.environ.pop(k, None)\n"
+            "import sumo\n"
+            "theirs = {k: os.environ.get(k) for k in mine}\n"
+            "print(json.dumps([home == sumo.SUMO_HOME, mine == theirs, imported, mine['SUMO_HOME'] is not None]))\n")
+    env = {k: v for k, v in os.environ.items() if k not in ("SUMO_HOME", "PROJ_LIB", "PROJ_DATA")}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
+    assert out.stdout.strip() == "[true, true, false, true]", out.stdout + out.stderr
