@@ -55,6 +55,19 @@ _OPTIONAL = ("v2v_degraded", "fault")
 _NO_OTHERS = Others.empty()
 
 
+def _grid(r0: np.ndarray, h0: np.ndarray, used: int, n: int) -> tuple[int, int] | None:
+    """(rows per step, the hosts' offset in a step) when the chunk's steps, starting at rows r0 with
+    their hosts at rows h0, all have the same rows from row 0 to `used`; else None."""
+    k = r0.size
+    stride = used // k if k else 0
+    if not k or stride * k != used or r0[0] != 0:
+        return None
+    off = int(h0[0] - r0[0])
+    if off + n > stride or not (np.array_equal(np.diff(r0), np.full(k - 1, stride)) and np.all(h0 - r0 == off)):
+        return None
+    return stride, off
+
+
 class Motion:
     """Acceleration and jerk of the vehicles of consecutive steps: hosts by string position, others by ID.
 
@@ -312,15 +325,21 @@ class LogRows:
             return
         b, u, n = self.buf, self.used, self.n
         r0, h0, t = (np.array(x) for x in zip(*marks))
-        b["t"][:u] = np.repeat(t.astype(float), np.diff(np.append(r0, u)))
-        if n:
-            rows = (h0[:, None] + np.arange(n)).ravel()
-            k = len(marks)
-            b["vehicle"][rows] = np.tile(self._host_codes["vehicle"], k)
-            b["role"][rows] = self._host_role
-            b["string_pos"][rows] = np.tile(self.string_pos, k)
-            b["controller"][rows] = np.tile(self._host_codes["controller"], k)
-            b["v_set"][rows] = np.tile(self.v_set, k)
+        k = len(marks)
+        fixed = (("vehicle", self._host_codes["vehicle"]), ("role", self._host_role), ("string_pos", self.string_pos),
+                 ("controller", self._host_codes["controller"]), ("v_set", self.v_set))
+        grid = _grid(r0, h0, u, n)
+        if grid is not None:  # every step the same rows (the harness; a bridge run with the same others):
+            stride, off = grid  # a (steps, rows) view of each column, no index arrays, no copies per step
+            b["t"][:u].reshape(k, stride)[:] = t.astype(float)[:, None]
+            for name, values in fixed if n else ():
+                b[name][:u].reshape(k, stride)[:, off:off + n] = values
+        else:
+            b["t"][:u] = np.repeat(t.astype(float), np.diff(np.append(r0, u)))
+            if n:
+                rows = (h0[:, None] + np.arange(n)).ravel()
+                for name, values in fixed:
+                    b[name][rows] = np.tile(values, k) if isinstance(values, np.ndarray) else values
         gap = b["gap"][:u]
         gap[np.isinf(gap)] = np.nan
         if self.codes:  # mode value -> state code (mode + 1: _STATE_WORDS); the -1 of the rows without one -> 0 ("")

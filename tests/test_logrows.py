@@ -30,17 +30,21 @@ class _Interrupting:
 
 
 def synthetic_run(chunk_rows: int, steps: int = 40, n: int = 3, seed: int = 1, codes: bool = True,
-                  interrupt_at: int | None = None) -> dict[str, np.ndarray]:
-    """Hosts with random speeds; a varying set of other vehicles ("lead" always, "t1"/"t2" now and then).
+                  interrupt_at: int | None = None, same_others: bool = False,
+                  others_first: bool = False) -> dict[str, np.ndarray]:
+    """Hosts with random speeds; a varying set of other vehicles ("lead" always, "t1"/"t2" now and then;
+    `same_others`: t1 at every step, never t2, so that every step has the same rows).
     `interrupt_at`: the step whose record is interrupted (the run stops there, as the bridge's does)."""
     rng = np.random.default_rng(seed)
     v_h = rng.uniform(10, 20, (steps + 1, n))
     v_o = {vid: rng.uniform(5, 25, steps + 1) for vid in ("lead", "t1", "t2")}
     present = {"lead": np.ones(steps + 1, bool), "t1": rng.random(steps + 1) < 0.6, "t2": rng.random(steps + 1) < 0.3}
+    if same_others:
+        present["t1"], present["t2"] = np.ones(steps + 1, bool), np.zeros(steps + 1, bool)
     writer = Collect()
     log = LogRows(writer, variant="syn", host_ids=[f"host{i}" for i in range(n)], string_pos=np.arange(n),
                   controllers=np.array(["edacc"] * (n - 1) + ["sumo-acc"], dtype=object), v_set=np.full(n, 20.0),
-                  chunk_rows=chunk_rows, codes=codes)
+                  chunk_rows=chunk_rows, codes=codes, others_first=others_first)
     motion = Motion(n, DT)
     for k in range(steps + 1):
         tracked = motion.tracked
@@ -72,6 +76,47 @@ def synthetic_run(chunk_rows: int, steps: int = 40, n: int = 3, seed: int = 1, c
         log.record(snap, [(slice(0, n - 1), HostStep(d, act)), (slice(n - 1, n), None)], z.astype(bool))
     log.close()
     return writer.columns()
+
+
+def _same(one: dict, other: dict) -> None:
+    assert set(one) == set(other) == set(COLUMN_NAMES)
+    for c in COLUMN_NAMES:
+        a, b = one[c], other[c]
+        assert a.dtype == b.dtype and len(a) == len(b), c
+        assert (np.array_equal(a, b, equal_nan=True) if a.dtype.kind == "f" else (a == b).all()), c
+
+
+@pytest.mark.parametrize("codes", [True, False])
+@pytest.mark.parametrize("others_first", [True, False])
+@pytest.mark.parametrize("chunk_rows", [10**6, 50, 1])
+def test_steps_with_the_same_rows_are_filled_as_a_grid_with_the_same_result(monkeypatch, codes, others_first,
+                                                                            chunk_rows):
+    """Where every step of a chunk has the same rows (the harness, a bridge run whose other vehicles
+    stay), the columns fixed per host are written through a (steps, rows) view; the log is the one
+    the general path (an index per row) gives."""
+    import cosim.logrows as lr
+
+    kw = dict(chunk_rows=chunk_rows, codes=codes, same_others=True, others_first=others_first)
+    grid = synthetic_run(**kw)
+    used = []
+    real = lr._grid
+    monkeypatch.setattr(lr, "_grid", lambda *a: used.append(real(*a)) or None)  # the general path only
+    general = synthetic_run(**kw)
+    assert any(g is not None for g in used)  # (so the first run did take the grid)
+    _same(grid, general)
+    assert set(grid["vehicle"][grid["role"] == "host"]) == {"host0", "host1", "host2"}
+
+
+def test_the_grid_is_refused_where_the_steps_differ():
+    import cosim.logrows as lr
+
+    r0, h0 = np.array([0, 5, 10]), np.array([2, 7, 12])
+    assert lr._grid(r0, h0, 15, 3) == (5, 2)
+    assert lr._grid(r0, h0, 16, 3) is None  # a last step with another row
+    assert lr._grid(np.array([0, 5, 11]), np.array([2, 7, 13]), 16, 3) is None
+    assert lr._grid(r0, np.array([2, 7, 11]), 15, 3) is None  # the hosts elsewhere in one step
+    assert lr._grid(r0, h0, 15, 4) is None  # more hosts than rows after the offset
+    assert lr._grid(r0[:0], h0[:0], 0, 3) is None
 
 
 def test_chunks_do_not_change_the_log():
