@@ -52,7 +52,6 @@ from .kinds import (
     ControllerKind,
     controller_kind,
 )
-from .timing import check_steps  # noqa: F401  (re-exported)
 from .v2v import ChannelParams, V2VChannel
 from .vehicle.params import VehicleParams, preset
 
@@ -62,7 +61,7 @@ FULL_THROTTLE = 1.0 - 1e-9
 
 __all__ = ["GROUPS", "CONTROLLERS", "EDACC_CONFIGS", "PLANTS", "Block", "CACCGroup", "Group", "HostBlock", "radar_partners",
            "HostGroup", "HostStep", "SumoDriven", "V2V_CONTROLLERS",
-           "BUILDERS", "GroupKind", "HOST_STARTS", "build_group", "build_groups", "check_steps", "cosim_driven", "group_kind", "group_slices",
+           "BUILDERS", "GroupKind", "HOST_STARTS", "build_group", "build_groups", "cosim_driven", "group_kind", "group_slices",
            "sumo_driven"]
 
 

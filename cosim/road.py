@@ -118,4 +118,5 @@ def sumo_home() -> Path:
     return Path(home)
 
 
-__all__ = ["MIN_ZONE_LENGTH", "NetworkError", "SpeedZone", "ZoneLimits", "check_zones", "sumo_home"]
+__all__ = ["MAX_LANES", "MIN_ZONE_LENGTH", "NetworkError", "RING_DEFAULT_CIRCUMFERENCE", "SpeedZone", "ZoneLimits",
+           "check_zones", "sumo_home"]

@@ -162,11 +162,19 @@ def test_numba_reads_its_config_file_only_where_there_is_one(tmp_path, config):
     # where there is none the command refuses that one import (0.01 s), and where there is one numba reads it
     if config:
         (tmp_path / ".numba_config.yaml").write_text("warnings: 0\n", encoding="utf-8")
+    # validate itself imports no numba: a run's warm-up does, here inside main (under entry's refusal);
+    # whether numba came in is read before report's own import
     code = ("import atexit, sys\n"
             "from cosim import cli\n"
+            "validate = cli.main\n"
+            "def main():\n"
+            "    import numba  # noqa: F401\n"
+            "    return validate()\n"
+            "cli.main = main\n"
             "def report():\n"
+            "    seen = 'numba' in sys.modules\n"
             "    import numba.core.config as c\n"
-            "    print(c._HAVE_YAML, 'numba' in sys.modules, flush=True)\n"
+            "    print(c._HAVE_YAML, seen, flush=True)\n"
             "atexit.register(report)\n"
             "sys.argv = ['cosim', 'validate', 'paper_fig5']\n"
             "cli.entry()\n")

@@ -22,7 +22,11 @@ from cosim.scenario import model
 
 
 def test_the_scenario_accepts_exactly_the_registered_controllers():
-    assert set(model.CONTROLLERS) == set(CONTROLLERS) == set(GROUPS)
+    from cosim.hosts import BUILDERS
+    from cosim.kinds import KINDS
+
+    assert set(model.CONTROLLERS) == set(CONTROLLERS) == set(GROUPS) == set(KINDS)
+    assert set(BUILDERS) == set(KINDS)  # a builder without a name would be left out of GROUPS unseen
 
 
 def test_each_controller_builds_its_group():

@@ -32,9 +32,10 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("hosts", ("cosim.hosts", "cosim.sensing", "cosim.sensors", "cosim.logrows", "cosim.analysis.effective_lag")),
     ("control", ("cosim.control",)),
     ("vehicle", ("cosim.vehicle",)),
-    ("data", ("cosim", "cosim.scenario", "cosim.results", "cosim.analysis", "cosim.profiles", "cosim.layout",
+    ("data", ("cosim.scenario", "cosim.results", "cosim.analysis", "cosim.profiles", "cosim.layout",
               "cosim.road", "cosim.units", "cosim.resources", "cosim.timing", "cosim.refuse", "cosim.stepgc",
-              "cosim._data", "cosim.control.params", "cosim.control.modes", "cosim.vehicle.params",
+              "cosim._data", "cosim.kinds", "cosim.humans", "cosim.xmlattr",
+              "cosim.control.params", "cosim.control.modes", "cosim.vehicle.params",
               "cosim.vehicle.engine", "cosim.sensors.faults", "cosim.sensors.radar", "cosim.takeover", "cosim.v2v",
               "cosim.events",
               # the vTypes of SUMO's own models and the additional file's XML: shared by the scenario's checks
@@ -53,7 +54,10 @@ STILL_UP: dict[tuple[str, str], str] = {
 
 
 def layer_of(module: str) -> int:
-    """The index in LAYERS (0: top) of the layer whose longest prefix names `module`."""
+    """The index in LAYERS (0: top) of the layer whose longest prefix names `module` (the package
+    `cosim` itself, its version and nothing else, is data)."""
+    if module == "cosim":
+        return len(LAYERS) - 1
     best, best_len = None, -1
     for i, (_, prefixes) in enumerate(LAYERS):
         for p in prefixes:
@@ -125,6 +129,8 @@ def upward(known: dict[str, Path] | None = None) -> set[tuple[str, str]]:
 def test_every_module_is_in_a_layer():
     for name in modules():
         layer_of(name)
+    with pytest.raises(AssertionError, match="is in no layer"):  # a new top-level module must be placed
+        layer_of("cosim.something_new")
 
 
 def test_no_module_imports_one_above_it():

@@ -57,8 +57,8 @@ def scenario(tmp_path: Path):
 def test_api_errors_are_the_classes_each_api_raises():
     assert api_errors(libsumo) == (libsumo.TraCIException, libsumo.FatalTraCIError)
     assert api_errors(traci) == (traci.TraCIException, traci.FatalTraCIError)  # (sumo-gui's API)
-    with pytest.raises(api_errors(libsumo)):  # what libsumo itself raises for a command it cannot do
-        libsumo.vehicle.getSpeed("no such vehicle")
+    with pytest.raises(api_errors(libsumo)):  # what libsumo itself raises for a call it cannot answer
+        libsumo.vehicle.getSpeed("no such vehicle")  # (no simulation loaded here: a FatalTraCIError)
 
 
 @pytest.mark.parametrize("error, converted", [
@@ -114,3 +114,31 @@ def test_an_insertion_turns_sumo_errors_alone_into_a_bridge_error(tmp_path, erro
                 assert str(e.value) == f"cannot add host0: {error}"
         finally:
             s.api.vehicle.add = real_add
+
+
+@pytest.mark.parametrize("error, converted", [
+    (libsumo.TraCIException("Lane 'mw0_1' is not known"), True),
+    (TraCIException("a look-alike"), False),
+    (KeyError("a bug of cosim's"), False),
+])
+def test_a_lane_closure_turns_sumo_errors_alone_into_a_bridge_error(tmp_path, error, converted):
+    f = tmp_path / "s.toml"
+    f.write_text(SCENARIO.replace("[variants.v]", '[sumo]\nclosed_lanes = ["mw0_1"]\n\n[variants.v]'))
+    sc = load(f)
+    cs = CoSimulation(sc, sc.variant("v"), tmp_path / "w")
+    with SumoSession(sumo_args(sc, cs.net, cs.additional_file())) as s:
+        real = s.api.lane.setAllowed
+
+        def refuse(*a, **k):
+            raise error
+
+        s.api.lane.setAllowed = refuse
+        try:
+            expected = BridgeError if converted else type(error)
+            with pytest.raises(expected) as e:
+                cs.insert(s.api)
+            assert type(e.value) is expected
+            if converted:
+                assert str(e.value) == f"sumo.closed_lanes: cannot close 'mw0_1': {error}"
+        finally:
+            s.api.lane.setAllowed = real

@@ -56,8 +56,6 @@ class DrivelineVehicle(_ModelPlant):
     kind = "driveline"
     actuator_lag = 0.0  # s, d_min's extra lag: none beyond ControllerParams.reaction_time (its brake lag)
 
-    lag_for = staticmethod(PLANT_KINDS["driveline"].lag_for)  # s: none beyond reaction_time (cosim.kinds)
-
     def __init__(self, vehicle: VehicleParams, v0, *, dt_plant: float = 0.01, compiled: bool | None = None):
         self.vehicle = vehicle
         self.model = DrivelinePlant(vehicle, v0, dt=dt_plant)
@@ -117,11 +115,9 @@ class LagVehicle(_ModelPlant):
             self._rec = kernels.vehicle_record(vehicle, dt_plant)
             self._e = np.exp(-self.model.dt / self.model.tau)  # as LagPlant.advance computes it
 
-    lag_for = staticmethod(PLANT_KINDS["lag"].lag_for)  # s: the time constant tau (Eq. 12; cosim.kinds)
-
     @property
     def actuator_lag(self) -> float:
-        return self.lag_for(self.model.tau)
+        return PLANT_KINDS["lag"].lag_for(self.model.tau)  # s: the time constant tau (Eq. 12; cosim.kinds)
 
     def actuate(self, a_des, engaged, grade, flat, dt: float) -> Actuation:
         if self.compiled:

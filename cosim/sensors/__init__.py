@@ -24,4 +24,8 @@ def __getattr__(name: str):
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
+
+
 __all__ = ["AlphaBeta", "DelayLine", "FAULT_KINDS", "FaultSpec", "RadarParams", "SENSOR_STREAM", "SensorSuite"]

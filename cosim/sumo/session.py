@@ -129,7 +129,9 @@ class Calls:
 def api_errors(api: Any) -> tuple[type[Exception], ...]:
     """The exception classes through which `api` (the libsumo or the traci module) reports SUMO's
     errors: TraCIException (a bad command: no such lane, a vehicle that cannot be inserted) and
-    FatalTraCIError (SUMO itself stopped).  libsumo defines its own two classes, traci its two."""
+    FatalTraCIError (SUMO itself stopped).  libsumo defines its own two classes, traci its two.
+    (Importing libsumo rebinds traci.exceptions.TraCIException to libsumo's class; traci's own
+    connection raises the class its package exports, `traci.TraCIException`, which is the one here.)"""
     return api.TraCIException, api.FatalTraCIError
 
 
