@@ -474,10 +474,6 @@ class Variant:
     lead_v2v: bool = False  # v2v.lead: the lead beacons its acceleration
     human_hosts: bool = False  # ring: the hosts never engage (cosim.sumo.ring_traffic)
 
-    @property
-    def v2v_settings(self) -> dict[str, Any]:
-        return dict(self.v2v)
-
 
 @dataclass(frozen=True)
 class Ring:
