@@ -245,9 +245,10 @@ def run_variant_to_parquet(sc: Scenario, variant: str, part_dir: str, gui: bool 
                                        "start_m": list(out.get("start_m", []))}
     if out["steps"] and sc.ring is not None:  # a ring has no string behind a lead: its own entry instead
         from .results.ring_summary import variant_ring
+        from .sumo.ring_traffic import start_distances
 
         try:
-            ring = variant_ring(sc, part / "log.parquet", sc.variant(variant))
+            ring = variant_ring(sc, part / "log.parquet", sc.variant(variant), start_distances(sc))
         except Exception as e:  # noqa: BLE001 - the metrics must never cost the variant its results
             ring = {"error": f"{type(e).__name__}: {e}".splitlines()[0]}
         if ring is not None:

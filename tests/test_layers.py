@@ -49,7 +49,6 @@ STILL_UP: dict[tuple[str, str], str] = {
     ("cosim.scenario.model", "cosim.sumo.osm"): "the OSM demand's cars, which the penetration draw picks at load",
     ("cosim.scenario.check", "cosim.sumo.networks"): "network() and NetworkInfo, for the network checks",
     ("cosim.scenario.check", "cosim.sumo.ring_traffic"): "network_size (the ring's room for its cars)",
-    ("cosim.results.ring_summary", "cosim.sumo.ring_traffic"): "placements (where the ring's cars start)",
 }
 
 

@@ -1,6 +1,6 @@
 """The ring entry of a variant's summary (summary.json: variants.NAME.ring), and ring positions.
 
-    entry = variant_ring(sc, part / "log.parquet")
+    entry = variant_ring(sc, part / "log.parquet", variant, start)
 
 Computed in the variant's worker after its run, from four columns of the part log (t, vehicle,
 role, v, x; 22 cars at 2 Hz for 900 s are 40,000 rows), like the string entry
@@ -18,8 +18,9 @@ the jam), the hosts' speed std, and the ground-frame speed of the jam (:func:`ja
 
 **Ring positions**: the log's ``x`` is the distance driven since insertion; a vehicle's position
 on the ring is (its start distance from the start of edge e0 + x) modulo the circumference,
-with the start distances of cosim.sumo.ring_traffic.placements (recomputed from the scenario:
-they are a pure function of the ring, the seed and the counts), under ``start`` in the entry.
+with the start distances of cosim.sumo.ring_traffic.placements (`start`: recomputed from the
+scenario by the runner, cosim.sumo.ring_traffic.start_distances; they are a pure function of the
+ring, the seed and the counts), under ``start`` in the entry.
 """
 
 from __future__ import annotations
@@ -103,15 +104,9 @@ def ring_metrics(df, windows: Mapping[str, tuple[float, float]], *, start: Mappi
     return out
 
 
-def ring_starts(sc) -> dict[str, float]:
-    """m, every vehicle's start distance from the start of e0 (cosim.sumo.ring_traffic.placements)."""
-    from ..sumo.ring_traffic import placements
-
-    return {p.vid: round(p.s, 6) for p in placements(sc, [""] * sc.hosts.count)}
-
-
-def variant_ring(sc, part: Path, variant) -> dict | None:
-    """variants.NAME.ring of the summary, from the part log at `part`; None off the ring or without a log."""
+def variant_ring(sc, part: Path, variant, start: Mapping[str, float]) -> dict | None:
+    """variants.NAME.ring of the summary, from the part log at `part`; None off the ring or without a log.
+    `start`: m, every vehicle's start distance from the start of e0, by ID (cosim.sumo.ring_traffic.start_distances)."""
     if sc.ring is None:
         return None
     part = Path(part)
@@ -121,7 +116,7 @@ def variant_ring(sc, part: Path, variant) -> dict | None:
     if df.empty:
         return None
     r = sc.ring
-    start = ring_starts(sc)
+    start = dict(start)
     out = {"metric": "population std of the human cars' speeds, pooled over cars and logged times of the window",
            "circumference": r.circumference, "vehicles": r.vehicles, "model": r.model, "params": dict(r.params),
            "engage_at": None if variant.human_hosts else r.engage_at, "human_hosts": bool(variant.human_hosts)}
@@ -147,5 +142,5 @@ def ring_plots(out_dir: Path, df, summary: dict) -> list[Path]:
     return out
 
 
-__all__ = ["COLUMNS", "STOPPED", "jam_speed", "positions", "ring_metrics", "ring_plots", "ring_starts",
+__all__ = ["COLUMNS", "STOPPED", "jam_speed", "positions", "ring_metrics", "ring_plots",
            "variant_ring", "window_stats"]

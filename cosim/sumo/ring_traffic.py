@@ -89,6 +89,12 @@ def placements(sc: Any, host_types: Sequence[str]) -> list[Placement]:
                 jitter=r.jitter, seed=sc.seed)
 
 
+def start_distances(sc: Any) -> dict[str, float]:
+    """m, every vehicle's start distance from the start of e0, by ID (the placements' `s`): what the
+    ring's summary adds to the log's odometer for a position on the ring (cosim.results.ring_summary)."""
+    return {p.vid: round(p.s, 6) for p in placements(sc, [""] * sc.hosts.count)}
+
+
 def insert_ring(api: Any, sc: Any, host_types: Sequence[str], block_of: Sequence[int], *,
                 engaged: bool) -> list[Placement]:
     """Insert the ring's cars (now, at hosts.speed).  Hosts that are not `engaged` yet get their
@@ -165,4 +171,4 @@ def markdown_table() -> str:
 
 __all__ = ["HUMAN_LENGTH", "HUMAN_MODELS", "HUMAN_TYPE", "HumanAttr", "Placement", "engage_step", "host_human_type",
            "host_slots", "human_attrs", "insert", "insert_ring", "markdown_table", "network_size", "placements", "plan", "ring_info",
-           "vtypes_xml"]
+           "start_distances", "vtypes_xml"]
