@@ -63,7 +63,7 @@ def _grid(r0: np.ndarray, h0: np.ndarray, used: int, n: int) -> tuple[int, int] 
     if not k or stride * k != used or r0[0] != 0:
         return None
     off = int(h0[0] - r0[0])
-    if off + n > stride or not (np.array_equal(np.diff(r0), np.full(k - 1, stride)) and np.all(h0 - r0 == off)):
+    if off + n > stride or not (np.all(np.diff(r0) == stride) and np.all(h0 - r0 == off)):
         return None
     return stride, off
 

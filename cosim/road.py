@@ -111,7 +111,7 @@ def sumo_home() -> Path:
     spec = importlib.util.find_spec("sumo")
     if spec is None or not spec.submodule_search_locations:  # pragma: no cover - the wheel is a dependency
         raise NetworkError("the eclipse-sumo package is not installed (pip install eclipse-sumo)")
-    home = os.path.dirname(spec.origin) if spec.origin else list(spec.submodule_search_locations)[0]
+    home = next(iter(spec.submodule_search_locations))  # the package's folder (sumo.SUMO_HOME is its __file__'s)
     os.environ.setdefault("SUMO_HOME", home)
     if not os.environ.get("PROJ_LIB") and not os.environ.get("PROJ_DATA"):
         os.environ["PROJ_LIB"] = os.environ["PROJ_DATA"] = os.path.join(home, "data", "proj")

@@ -137,17 +137,21 @@ def test_the_cosim_command_exits_with_main_s_code_and_flushes(tmp_path):
     assert head.stdout.count("\n") == 1 and "Traceback" not in head.stderr, head.stderr
 
 
+# `cosim validate` imports no numba (tests/test_groups.py); a run's warm-up does: this prefix imports it inside
+# the command's main, where cosim.cli.entry's refusals apply
+VALIDATE_WITH_NUMBA = ("import atexit, sys\n"
+                       "from cosim import cli\n"
+                       "validate = cli.main\n"
+                       "def main():\n"
+                       "    import numba  # noqa: F401\n"
+                       "    return validate()\n"
+                       "cli.main = main\n")
+
+
 @pytest.mark.skipif(importlib.util.find_spec("coverage") is None, reason="coverage is not installed here")
 def test_the_cosim_command_does_not_import_coverage(tmp_path):
     # cosim.cli.entry keeps coverage out: numba's import would load it (0.04 s of every run) where it is installed
-    # (validate itself imports no numba, tests/test_groups.py: a run's warm-up does, here inside main)
-    code = ("import atexit, sys\n"
-            "from cosim import cli\n"
-            "validate = cli.main\n"
-            "def main():\n"
-            "    import numba  # noqa: F401\n"
-            "    return validate()\n"
-            "cli.main = main\n"
+    code = (VALIDATE_WITH_NUMBA +
             "atexit.register(lambda: print('coverage' in sys.modules, 'numba' in sys.modules, flush=True))\n"
             "sys.argv = ['cosim', 'validate', 'paper_fig5']\n"
             "cli.entry()\n")
@@ -162,15 +166,8 @@ def test_numba_reads_its_config_file_only_where_there_is_one(tmp_path, config):
     # where there is none the command refuses that one import (0.01 s), and where there is one numba reads it
     if config:
         (tmp_path / ".numba_config.yaml").write_text("warnings: 0\n", encoding="utf-8")
-    # validate itself imports no numba: a run's warm-up does, here inside main (under entry's refusal);
     # whether numba came in is read before report's own import
-    code = ("import atexit, sys\n"
-            "from cosim import cli\n"
-            "validate = cli.main\n"
-            "def main():\n"
-            "    import numba  # noqa: F401\n"
-            "    return validate()\n"
-            "cli.main = main\n"
+    code = (VALIDATE_WITH_NUMBA +
             "def report():\n"
             "    seen = 'numba' in sys.modules\n"
             "    import numba.core.config as c\n"

@@ -90,30 +90,36 @@ def test_a_failed_start_of_sumo_is_a_bridge_error(tmp_path, monkeypatch):
         run_variant(sc, sc.variant("v"), tmp_path / "w", writer=None)
 
 
-@pytest.mark.parametrize("error, converted", [
-    (libsumo.TraCIException("invalid departLane"), True),
-    (TraCIException("a look-alike"), False),
-    (ValueError("a bug of cosim's"), False),
-])
-def test_an_insertion_turns_sumo_errors_alone_into_a_bridge_error(tmp_path, error, converted):
-    sc = scenario(tmp_path)
+def insert_with(tmp_path, sc, obj: str, method: str, error: Exception, converted: bool, message: str) -> None:
+    """CoSimulation.insert with the SUMO API's `obj`.`method` (vehicle.add, lane.setAllowed) raising
+    `error`: a BridgeError `message` when `converted`, else the error itself."""
     cs = CoSimulation(sc, sc.variant("v"), tmp_path / "w")
     with SumoSession(sumo_args(sc, cs.net, cs.additional_file())) as s:
-        real_add = s.api.vehicle.add
+        target = getattr(s.api, obj)
+        real = getattr(target, method)
 
-        def add(*a, **k):
+        def fail(*a, **k):
             raise error
 
-        s.api.vehicle.add = add
+        setattr(target, method, fail)
         try:
             expected = BridgeError if converted else type(error)
             with pytest.raises(expected) as e:
                 cs.insert(s.api)
             assert type(e.value) is expected
             if converted:
-                assert str(e.value) == f"cannot add host0: {error}"
+                assert str(e.value) == message
         finally:
-            s.api.vehicle.add = real_add
+            setattr(target, method, real)
+
+
+@pytest.mark.parametrize("error, converted", [
+    (libsumo.TraCIException("invalid departLane"), True),
+    (TraCIException("a look-alike"), False),
+    (ValueError("a bug of cosim's"), False),
+])
+def test_an_insertion_turns_sumo_errors_alone_into_a_bridge_error(tmp_path, error, converted):
+    insert_with(tmp_path, scenario(tmp_path), "vehicle", "add", error, converted, f"cannot add host0: {error}")
 
 
 @pytest.mark.parametrize("error, converted", [
@@ -124,21 +130,5 @@ def test_an_insertion_turns_sumo_errors_alone_into_a_bridge_error(tmp_path, erro
 def test_a_lane_closure_turns_sumo_errors_alone_into_a_bridge_error(tmp_path, error, converted):
     f = tmp_path / "s.toml"
     f.write_text(SCENARIO.replace("[variants.v]", '[sumo]\nclosed_lanes = ["mw0_1"]\n\n[variants.v]'))
-    sc = load(f)
-    cs = CoSimulation(sc, sc.variant("v"), tmp_path / "w")
-    with SumoSession(sumo_args(sc, cs.net, cs.additional_file())) as s:
-        real = s.api.lane.setAllowed
-
-        def refuse(*a, **k):
-            raise error
-
-        s.api.lane.setAllowed = refuse
-        try:
-            expected = BridgeError if converted else type(error)
-            with pytest.raises(expected) as e:
-                cs.insert(s.api)
-            assert type(e.value) is expected
-            if converted:
-                assert str(e.value) == f"sumo.closed_lanes: cannot close 'mw0_1': {error}"
-        finally:
-            s.api.lane.setAllowed = real
+    insert_with(tmp_path, load(f), "lane", "setAllowed", error, converted,
+                f"sumo.closed_lanes: cannot close 'mw0_1': {error}")

@@ -154,13 +154,13 @@ class SumoSession:
         if self.gui:
             import traci as api  # sumo-gui cannot run in-process
 
-            self.errors = api_errors(api)
-            api.start([str(home / "bin" / "sumo-gui"), "--start", "--quit-on-end"] + self.args)
+            command = [str(home / "bin" / "sumo-gui"), "--start", "--quit-on-end"]
         else:
             import libsumo as api
 
-            self.errors = api_errors(api)
-            api.start([str(home / "bin" / "sumo")] + self.args)
+            command = [str(home / "bin" / "sumo")]
+        self.errors = api_errors(api)
+        api.start(command + self.args)
         self.api = api
         self.calls = Calls(api)
         return self
