@@ -157,7 +157,7 @@ def bench_n1(clock: str = "wall") -> list[tuple]:
     thread only)."""
     from cosim import hosts, logrows
     from cosim.results.writer import LogWriter
-    from cosim.runner import warm_kernels
+    from cosim.prewarm import warm_kernels
     from cosim.scenario.model import load
     from cosim.sumo.bridge import CoSimulation, SumoSession, sumo_args
 
@@ -181,7 +181,7 @@ def bench_n1(clock: str = "wall") -> list[tuple]:
         importlib.import_module(m)
     sc = load(ROOT / "scenarios" / "paper_fig5.toml")
     # the kernels loaded first (before the timers go in), as `cosim run` does in its parent before
-    # the workers start (cosim.runner.warm_kernels); reported apart: a one-off per process
+    # the workers start (cosim.prewarm.warm_kernels); reported apart: a one-off per process
     t = now()
     warm_kernels(sc, ["edacc"])
     warm = now() - t
@@ -211,7 +211,7 @@ def bench_n1(clock: str = "wall") -> list[tuple]:
             ("n1: logging (rows, chunks, parquet writer)", log, "us/step", ""),
             ("n1: controller + plant + logging", ctrl + log, "us/step", "<= 100"),
             (f"n1: whole bridge step (SUMO included, {clock} time)", wall / k * 1e6, "us/step", ""),
-            ("n1: loading the kernels once (cosim.runner.warm_kernels, before the run)", warm, "s", "")]
+            ("n1: loading the kernels once (cosim.prewarm.warm_kernels, before the run)", warm, "s", "")]
 
 
 def bench_strings(sizes: list[int], steps: int, repeats: int, clock: str = "wall") -> list[tuple]:

@@ -34,13 +34,13 @@ import platform
 import shutil
 import sys
 import time
-from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Callable, Sequence
 
 from . import __version__
 from .outdir import Output, OutputError, prepare, write_marker
+from .prewarm import warm_parent
 from .procs import Finished, StopSignals, Task, run_tasks
 from .scenario.model import Scenario, lead_onset, resolved_toml
 
@@ -71,92 +71,6 @@ def _warm_up(sc: Scenario):
     times = [lead_onset(sc)] if lead_onset(sc) is not None else []
     times += [c.at - c.lead_time for c in sc.cut_ins] + [e.t for e in sc.events] + [s.at for s in sc.signs]
     return WarmUp.auto(first_event=min(times, default=None))
-
-
-def warm_kernels(sc: Scenario, names: Sequence[str]) -> None:
-    """Load the compiled kernels the variants `names` use, in this process: two steps of the
-    SUMO-free harness with one host of every distinct block.
-
-    With fork, the runner calls it in the parent before the workers start, so that importing
-    numba (about 0.4 CPU-s, most of it numba importing scipy.linalg to look for a BLAS), its
-    first-use set-up (about 0.6 CPU-s) and loading each kernel from numba's on-disk cache are
-    paid once per run instead of once per worker.  The harness builds its groups with the same
-    code as the bridge (cosim.hosts), so its kernels are called with the same argument types.
-    Nothing is done without numba (cosim.vehicle.jit) or when no block is driven by cosim."""
-    from .vehicle.jit import COMPILED_DEFAULT
-
-    if not COMPILED_DEFAULT:
-        return
-    try:
-        with _scipy_deferred():
-            _warm(sc, names)
-    except ModuleNotFoundError as e:  # something on the way needs scipy after all: load it as usual
-        if not str(e).endswith("deferred while numba loads cosim's kernels"):
-            raise
-        _warm(sc, names)
-
-
-def _warm_parent(sc: Scenario, names: Sequence[str], gui: bool) -> None:
-    """What the parent loads for its forked workers: the kernels, and meanwhile libsumo's shared
-    library (cosim.sumo.session.preload_library; not for sumo-gui, which runs through traci)."""
-    join = lambda: None  # noqa: E731
-    if not gui:
-        from .sumo.session import preload_library
-
-        join = preload_library()
-    try:
-        warm_kernels(sc, names)
-    finally:
-        join()
-
-
-@contextmanager
-def _scipy_deferred():
-    """Load numba without its BLAS probe.  When numba loads its array registries (at the first
-    kernel call) it imports scipy.linalg to see whether a BLAS is there: about 0.13 CPU-s of the
-    parent's start-up (scipy.linalg, numpy.f2py), for a flag that only np.correlate/np.convolve
-    read, and cosim's kernels call neither (nor anything of np.linalg).  Inside the block scipy.linalg
-    cannot be imported; afterwards numba's flag is set as the probe would have set it (scipy
-    installed or not), so compiled code behaves as before and np.dot/np.linalg still import
-    scipy when they compile.  Without effect when scipy.linalg or numba's registries are loaded already
-    (numba's own import loads the top-level scipy package for a version check; until the fix of the
-    third session that disabled this deferral, measured 0.13-0.25 s of the parent's start-up)."""
-    # numba's own import loads the top-level scipy package (a version check) but not scipy.linalg
-    if "scipy.linalg" in sys.modules or "numba.np.arraymath" in sys.modules:
-        yield
-        return
-    from .refuse import RefuseImport
-
-    finder = RefuseImport("scipy.linalg", "is deferred while numba loads cosim's kernels")
-    sys.meta_path.insert(0, finder)
-    try:
-        yield
-    finally:
-        sys.meta_path.remove(finder)
-        arraymath = sys.modules.get("numba.np.arraymath")
-        if arraymath is not None and hasattr(arraymath, "_HAVE_BLAS"):
-            import importlib.util
-
-            arraymath._HAVE_BLAS = importlib.util.find_spec("scipy") is not None
-
-
-def _warm(sc: Scenario, names: Sequence[str]) -> None:
-    from .harness import StringRun, simulate
-    from .hosts import HostBlock, group_kind
-    from .profiles import Piecewise
-
-    blocks = {}
-    for name in names:
-        for b in sc.variant(name).blocks:
-            if group_kind(b.controller).sumo_model:
-                continue  # SUMO drives it: no kernel
-            hb = HostBlock(1, b.controller, b.vehicle, b.plant, b.tau, b.params, b.set_speed)
-            blocks.setdefault(repr(hb), hb)
-    if blocks:
-        # the scenario's radar: its model's kernel (cosim/sensors/kernel.py) is loaded too
-        simulate(StringRun(lead=Piecewise(sc.hosts.speed, ()), duration=2 * sc.step, dt=sc.step,
-                           dt_plant=sc.plant_step, blocks=tuple(blocks.values()), step_method=sc.step_method,
-                           radar=sc.sensors.radar))
 
 
 class RunIOError(OSError):
@@ -373,7 +287,7 @@ def _run_variants(sc: Scenario, names: list[str], output: Output, *, gui: bool, 
                   orphan_cleanup=(str(parts / v), str(parts), str(output.work))) for v in names]
     try:
         return run_tasks(tasks, jobs, stop=stop, preload=WORKER_MODULES, on_progress=prog.update,
-                         warm=lambda: _warm_parent(sc, names, gui))
+                         warm=lambda: warm_parent(sc, names, gui))
     finally:
         prog.close()
 

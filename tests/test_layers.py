@@ -25,7 +25,7 @@ ROOT = Path(__file__).resolve().parents[1] / "cosim"
 
 LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("cli", ("cosim.cli", "cosim.__main__", "cosim.sweep.cli", "cosim.fuzz", "cosim.docgen")),
-    ("runner", ("cosim.runner", "cosim.procs", "cosim.outdir", "cosim.sweep")),
+    ("runner", ("cosim.runner", "cosim.prewarm", "cosim.procs", "cosim.outdir", "cosim.sweep")),
     ("bridge/harness", ("cosim.sumo", "cosim.harness")),
     # the snapshot, the sensors between it and the Measurements, and the log rows: shared by the
     # bridge and the harness, so below both; effective_lag builds and runs plants, as a host group does

@@ -1,5 +1,5 @@
-"""What the parent loads for its forked workers (cosim.runner._warm_parent): the very kernels the
-workers call (cosim.runner.warm_kernels), and libsumo's shared library (cosim.sumo.session.preload_library).
+"""What the parent loads for its forked workers (cosim.prewarm.warm_parent): the very kernels the
+workers call (cosim.prewarm.warm_kernels), and libsumo's shared library (cosim.sumo.session.preload_library).
 
 With fork, the parent steps the SUMO-free harness once so that every worker inherits the compiled
 kernels.  numba compiles (or loads from its disk cache) one overload per argument *type*, and an
@@ -17,6 +17,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pyarrow.parquet as pq
 import pytest
 
 pytestmark = [pytest.mark.sumo, pytest.mark.slow]
@@ -27,7 +28,7 @@ SCRIPT = r"""
 import gc, json, sys, tempfile
 import numba
 from cosim.scenario.model import load
-from cosim import runner
+from cosim import prewarm, runner
 
 def overloads():
     out = {}
@@ -38,7 +39,7 @@ def overloads():
 
 sc = load(sys.argv[1])
 names = [v.name for v in sc.variants]
-runner.warm_kernels(sc, names)
+prewarm.warm_kernels(sc, names)
 before = overloads()
 for v in names:
     with tempfile.TemporaryDirectory() as d:
@@ -63,6 +64,50 @@ def test_a_variant_after_the_warm_up_loads_no_kernel(scenario, tmp_path):
         f"{k}: {s}" for k, ss in got["new"].items() for s in ss)
 
 
+
+SAME = r"""
+import contextlib, json, sys, tempfile
+import pyarrow.parquet as pq
+from cosim.scenario.model import load
+from cosim import prewarm, runner
+
+full = sys.argv[2] == "full"
+if full:  # the warm-up loads its kernels after numba's full registry refresh, as numba does by itself
+    prewarm._cache_loads_without_refresh = contextlib.nullcontext
+sc = load(sys.argv[1])
+names = [v.name for v in sc.variants]
+prewarm.warm_kernels(sc, names)
+refreshed = "numba.np.arraymath" in sys.modules  # one of the registries a refresh imports
+for v in names:
+    r = runner.run_variant_to_parquet(sc, v, sys.argv[3] + "/" + v)
+    assert r["complete"], r
+# numba still compiles as before afterwards: the compiler refreshes what the load skipped
+import numba, numpy as np
+got = numba.njit(lambda a: np.sort(a)[::-1].cumsum()[-1] + np.linalg.norm(a))(np.array([3.0, 4.0]))
+print(json.dumps({"refreshed": refreshed, "compiled": got}))
+"""
+
+
+def test_the_light_cache_load_gives_the_full_refresh_log_bit_for_bit(tmp_path):
+    # cosim.prewarm._cache_loads_without_refresh: kernels loaded without numba's registry refresh run the
+    # same machine code; Fig. 5's two variants (the fused EDACC on both plants, the sensor suite) log the
+    # same numbers as after a full refresh, to the bit, each in a fresh process
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    env.pop("COSIM_NO_NUMBA", None)
+    out = {}
+    for how in ("light", "full"):
+        (tmp_path / how).mkdir()
+        p = subprocess.run([sys.executable, "-c", SAME, str(ROOT / "scenarios" / "paper_fig5.toml"), how,
+                            str(tmp_path / how)], capture_output=True, text=True, env=env, cwd=tmp_path, timeout=300)
+        assert p.returncode == 0, p.stderr[-3000:]
+        out[how] = json.loads(p.stdout.strip().splitlines()[-1])
+    assert out["light"] == {"refreshed": False, "compiled": 12.0}  # the light load was taken; compiling works
+    assert out["full"] == {"refreshed": True, "compiled": 12.0}
+    for v in ("acc", "edacc"):  # the same file, byte for byte (the writer adds no time stamp)
+        light, full = ((tmp_path / how / v / "log.parquet").read_bytes() for how in ("light", "full"))
+        assert pq.read_metadata(tmp_path / "light" / v / "log.parquet").num_rows > 10_000
+        assert light == full, v
+
 PRELOAD = r"""
 import sys, threading
 from cosim.sumo.session import preload_library
@@ -76,7 +121,7 @@ print(libsumo.getVersion()[1].startswith("SUMO"))
 
 
 def test_the_parent_preloads_libsumo_without_importing_it(tmp_path):
-    # cosim.runner._warm_parent: the shared library is mapped once the thread is joined, while
+    # cosim.prewarm.warm_parent: the shared library is mapped once the thread is joined, while
     # `libsumo` stays out of sys.modules and no thread is left (cosim.procs then still forks)
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     out = subprocess.run([sys.executable, "-c", PRELOAD], capture_output=True, text=True, env=env, cwd=tmp_path,

@@ -26,7 +26,7 @@ def preload_library() -> Callable[[], None]:
 
     For the runner's fork start (cosim.procs): a worker's `import libsumo` spends about 0.1 s in
     dlopen and SUMO's static initialisers, in every worker.  Loaded in the parent while it warms the
-    kernels (cosim.runner.warm_kernels), the library is inherited by every worker, whose import then
+    kernels (cosim.prewarm.warm_kernels), the library is inherited by every worker, whose import then
     only runs the extension's init and traci's Python (about 0.04 s).  libc's dlopen is called
     through ctypes, which releases the GIL for a foreign call (ctypes.CDLL itself would hold it and
     stop the warm-up): measured in the fifth session, the warm-up took 0.08 s longer while the
