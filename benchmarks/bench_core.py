@@ -80,7 +80,7 @@ def one_cosim(controller: str, n: int, steps: int) -> dict:
     from cosim.results.writer import LogWriter
     from cosim.scenario.model import load
     from cosim.sumo.bridge import CoSimulation, SumoSession, sumo_args
-    from cosim.sumo.networks import network
+    from cosim.road.networks import network
 
     with tempfile.TemporaryDirectory() as d:
         f = Path(d) / "s.toml"
@@ -101,7 +101,7 @@ def one_cosim(controller: str, n: int, steps: int) -> dict:
 def one_floor(kind: str, n: int, steps: int) -> dict:
     import libsumo_floor
 
-    from cosim.sumo.networks import network
+    from cosim.road.networks import network
 
     net = network("motorway", **LONG)
     import libsumo  # noqa: F401  (imported before the clocks start, as in one_cosim's run)
@@ -125,7 +125,7 @@ def child(kind: str, n: int, steps: int) -> dict:
 
 def bench_fig5(repeats: int) -> list[tuple]:
     from cosim.scenario.model import load
-    from cosim.sumo.networks import network
+    from cosim.road.networks import network
 
     sc = load(ROOT / "scenarios" / "paper_fig5.toml")
     net = network(sc.network, sc.zones)  # built and cached before anything is timed
@@ -253,7 +253,7 @@ def one_calls(n: int, repeats: int) -> dict:
     import libsumo
     import libsumo_floor
 
-    from cosim.sumo.networks import network
+    from cosim.road.networks import network
 
     net = network("motorway", **LONG)
     with tempfile.TemporaryDirectory() as d:

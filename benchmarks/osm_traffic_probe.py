@@ -4,7 +4,7 @@ Not a benchmark and not part of the test suite: a measurement, run by hand, whos
 quoted in docs/networks.md.  Pure SUMO traffic (no cosim host), with the options cosim's bridge
 gives every run (cosim/sumo/bridge.py: ``--collision.action warn``, ``--collision.check-junctions``,
 ``--time-to-teleport -1``, ``--default.speeddev 0``, ballistic update, step 0.1 s) plus each
-network's own options (:data:`cosim.sumo.osm.OsmNetwork.sumo_args`).
+network's own options (:data:`cosim.road.osm.OsmNetwork.sumo_args`).
 
 For each case it reports:
 
@@ -43,7 +43,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from cosim.sumo import osm
+from cosim.road import osm
 from cosim.sumo.lanechanges import cut_in_gap, gap_ahead, read_lanechanges
 
 COSIM_OPTIONS = [

@@ -261,8 +261,8 @@ def cmd_validate(a) -> int:
 
 
 def cmd_networks(a) -> int:
-    from .sumo.networks import describe_all, format_table
-    from .sumo.osm import all_networks, format_routes
+    from .road.networks import describe_all, format_table
+    from .road.osm import all_networks, format_routes
 
     print(format_table(describe_all()))
     print()

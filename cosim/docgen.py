@@ -77,7 +77,7 @@ def _keys_md() -> str:
 
 
 def _osm_routes_md() -> str:
-    from .sumo.osm import markdown_table
+    from .road.osm import markdown_table
 
     return markdown_table()
 
@@ -89,7 +89,7 @@ def _sumo_models_md() -> str:
 
 
 def _ring_models_md() -> str:
-    from .sumo.ring_traffic import markdown_table
+    from .road.ring_traffic import markdown_table
 
     return markdown_table()
 

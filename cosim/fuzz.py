@@ -51,7 +51,7 @@ from .control.modes import LABELS, Mode
 from .control.params import ControllerParams
 from .events import HostEvent
 from .profiles import Phase, Piecewise
-from .sumo.networks import SpeedZone
+from .road.networks import SpeedZone
 from .vehicle.params import paper_car
 
 KMH = 1 / 3.6

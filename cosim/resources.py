@@ -10,7 +10,7 @@ carries them as package data under ``cosim/_data/`` (pyproject.toml maps them th
 with :mod:`importlib.resources`; a source checkout (``pip install -e .``, or ``PYTHONPATH``
 pointing at it) uses the top-level folders themselves.  Nothing is looked up relative to the
 current folder.  Built networks never go here: they are cached per user
-(:func:`cosim.sumo.networks.cache_root`).
+(:func:`cosim.road.networks.cache_root`).
 
 Pure standard library, no import-time side effects.
 """

@@ -159,7 +159,7 @@ def run_variant_to_parquet(sc: Scenario, variant: str, part_dir: str, gui: bool 
                                        "start_m": list(out.get("start_m", []))}
     if out["steps"] and sc.ring is not None:  # a ring has no string behind a lead: its own entry instead
         from .results.ring_summary import variant_ring
-        from .sumo.ring_traffic import start_distances
+        from .road.ring_traffic import start_distances
 
         try:
             ring = variant_ring(sc, part / "log.parquet", sc.variant(variant), start_distances(sc))
@@ -194,7 +194,7 @@ def _main_route(sc: Scenario) -> tuple[str, ...]:
     """The edges of the scenario's main route (for the speed spread on it), () when unknown."""
     if sc.ring is not None:
         return ()
-    from .sumo.networks import network
+    from .road.networks import network
 
     try:
         return tuple(network(sc.network, sc.zones).main_route)

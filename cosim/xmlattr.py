@@ -2,7 +2,7 @@
 
 xml.sax.saxutils imports urllib.request, and with it http.client and the email package: 10-30 ms
 of every cosim run's start (python -X importtime), for the one function that writes the vType
-attributes of the additional file (cosim.sumo.additional, cosim.sumo.ring_traffic).  The same
+attributes of the additional file (cosim.sumo.additional, cosim.road.ring_traffic).  The same
 replacements in the same order (the standard library's, Lib/xml/sax/saxutils.py), checked against
 it on arbitrary text in tests/test_xmlattr.py.
 """

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from cosim.scenario.model import ScenarioError, load
-from cosim.sumo.osm import front_car, platoon
+from cosim.road.osm import front_car, platoon
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -71,7 +71,7 @@ def test_bremen_merge_cut_ins_match_sumo_s_lane_change_record(tmp_path):
     from cosim.results.writer import read_log
     from cosim.runner import run_scenario
     from cosim.sumo import lanechanges as lc
-    from cosim.sumo import osm
+    from cosim.road import osm
 
     text = (ROOT / "scenarios" / "bremen_merge.toml").read_text()
     out_xml = tmp_path / "lc.xml"

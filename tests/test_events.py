@@ -207,7 +207,7 @@ def test_a10_cut_in_events_match_sumo_s_lane_change_record(tmp_path, name, at_le
     from cosim.runner import run_scenario
     from cosim.scenario.model import load
     from cosim.sumo import lanechanges as lc
-    from cosim.sumo import osm
+    from cosim.road import osm
     from cosim.sumo.bridge import CoSimulation
 
     root = Path(__file__).resolve().parents[1]

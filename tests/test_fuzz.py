@@ -151,7 +151,7 @@ def test_a_collision_without_flat_tyre_is_new():
 
 # ----------------------------------------------------------------------------- scenario files
 def test_counterexample_file_is_a_valid_scenario(tmp_path):
-    from cosim.sumo.networks import SpeedZone
+    from cosim.road.networks import SpeedZone
 
     case = fuzz.Case(lead=Piecewise(10.0, (Phase(2.0, 4.0, 2.0), Phase(8.0, 12.0, 1.0))), duration=12.0, n_hosts=2,
                      plant="lag", v0=11.0, v_set=20.0, gap0=25.0, zones=(SpeedZone(50.0, 300.0, 8.0),),

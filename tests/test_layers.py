@@ -10,9 +10,9 @@ results.  A module belongs to the layer of its longest matching prefix.
 Every import of a cosim module by another is read from the source (module-level and inside
 functions alike: a lazy import is an arrow too) and checked, and so is what the packages on the
 way run: importing cosim.sensors.faults runs cosim/sensors/__init__.py, whose own imports count
-as the importer's.  `STILL_UP` lists the upward imports
-that are still there, each with what it needs; the test fails on any other upward import, and on
-an entry of `STILL_UP` that is gone (the list stays true)."""
+as the importer's.  The test fails on any upward import.  (Until the seventh session a list of
+the ones still there was kept here; the last four, the scenario's reads of the road networks,
+went when the networks moved from cosim.sumo to the data layer's cosim.road.)"""
 
 from __future__ import annotations
 
@@ -42,15 +42,6 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
               # (insertion gaps) and the bridge (the file it hands SUMO); text, as cosim.results.writer's files
               "cosim.sumo.additional")),
 )
-
-# (importer, imported): what each still needs from above.  Move the shared thing down, then delete its line.
-STILL_UP: dict[tuple[str, str], str] = {
-    ("cosim.scenario.model", "cosim.sumo.networks"): "network(), the main route the penetration draw reads at load",
-    ("cosim.scenario.model", "cosim.sumo.osm"): "the OSM demand's cars, which the penetration draw picks at load",
-    ("cosim.scenario.check", "cosim.sumo.networks"): "network() and NetworkInfo, for the network checks",
-    ("cosim.scenario.check", "cosim.sumo.ring_traffic"): "network_size (the ring's room for its cars)",
-}
-
 
 def layer_of(module: str) -> int:
     """The index in LAYERS (0: top) of the layer whose longest prefix names `module` (the package
@@ -133,13 +124,8 @@ def test_every_module_is_in_a_layer():
 
 
 def test_no_module_imports_one_above_it():
-    new = sorted(upward() - set(STILL_UP))
+    new = sorted(upward())
     assert not new, "imports of a module above: " + ", ".join(f"{a} -> {b} ({LAYERS[layer_of(b)][0]})" for a, b in new)
-
-
-def test_the_list_of_imports_still_upward_is_true():
-    gone = sorted(set(STILL_UP) - upward())
-    assert not gone, "no longer imported (delete from STILL_UP): " + ", ".join(f"{a} -> {b}" for a, b in gone)
 
 
 @pytest.mark.parametrize("source, expected", [
@@ -153,7 +139,6 @@ def test_imports_are_read_as_python_resolves_them(tmp_path, source, expected):
     f = tmp_path / "m.py"
     f.write_text(f"def later():\n    {source}\n")
     assert imports("cosim.results.m", f, modules()) == expected
-    assert ("cosim.results.m", "cosim.runner") not in STILL_UP  # and such an import would be refused
     if expected == {"cosim.runner"}:
         assert layer_of("cosim.runner") < layer_of("cosim.results.m")
 

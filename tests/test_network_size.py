@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from cosim.sumo import networks
-from cosim.sumo.networks import NetworkError, SpeedZone
+from cosim.road import networks
+from cosim.road.networks import NetworkError, SpeedZone
 
 KMH = 1 / 3.6
 

@@ -11,8 +11,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from cosim.sumo import networks
-from cosim.sumo.networks import NetworkError, SpeedZone
+from cosim.road import networks
+from cosim.road.networks import NetworkError, SpeedZone
 
 REPO = Path(__file__).resolve().parents[1]
 KMH = 1 / 3.6
@@ -56,7 +56,7 @@ def zoned(cache):
 
 
 def test_import_is_lazy_and_side_effect_free():
-    code = ("import sys, os; before = dict(os.environ); import cosim.sumo.networks; "
+    code = ("import sys, os; before = dict(os.environ); import cosim.road.networks; "
             "assert not {'libsumo', 'sumolib', 'sumo'} & set(sys.modules), sys.modules.keys(); "
             "assert dict(os.environ) == before")
     subprocess.run([sys.executable, "-c", code], cwd=REPO, check=True)

@@ -1,4 +1,4 @@
-"""The OSM networks of the eclipse-sumo wheel (cosim.sumo.osm) and SUMO's lane-change record
+"""The OSM networks of the eclipse-sumo wheel (cosim.road.osm) and SUMO's lane-change record
 (cosim.sumo.lanechanges): real files, sumolib and libsumo; no mocks.  The cache goes to tmp_path."""
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ from pathlib import Path
 import pytest
 
 from cosim.sumo import lanechanges as lc
-from cosim.sumo import networks, osm
-from cosim.sumo.networks import NetworkError
+from cosim.road import networks, osm
+from cosim.road.networks import NetworkError
 
 REPO = Path(__file__).resolve().parents[1]
 KMH = 1 / 3.6
@@ -53,7 +53,7 @@ def all_routes(nets):
 
 
 def test_import_is_lazy_and_side_effect_free():
-    code = ("import sys, os; before = dict(os.environ); import cosim.sumo.osm, cosim.sumo.lanechanges; "
+    code = ("import sys, os; before = dict(os.environ); import cosim.road.osm, cosim.sumo.lanechanges; "
             "assert not {'libsumo', 'sumolib', 'sumo'} & set(sys.modules), sys.modules.keys(); "
             "assert dict(os.environ) == before")
     subprocess.run([sys.executable, "-c", code], check=True, cwd=REPO)
@@ -387,7 +387,7 @@ def test_format_routes_and_the_generated_docs(nets, cache):
 
     doc = (REPO / "docs" / "networks.md").read_text(encoding="utf-8")
     assert generated_block(doc, "osm_routes") == osm.markdown_table(cache_dir=cache), \
-        "regenerate the osm_routes block of docs/networks.md from cosim.sumo.osm.markdown_table()"
+        "regenerate the osm_routes block of docs/networks.md from cosim.road.osm.markdown_table()"
 
 
 def test_network_info_hands_a_route_to_the_bridge_as_its_main_route(nets, cache):

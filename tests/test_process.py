@@ -252,7 +252,7 @@ print([o["complete"] for o in outs], [o["summary"]["warnings"]["count"] for o in
 
 def test_the_parent_stays_light_and_leaves_no_helper_process(tmp_path):
     # issue 6: without plots the parent imports neither pandas nor matplotlib, never libsumo, and on
-    # cosim's own motorway none of the OSM networks' machinery (cosim.sumo.osm: 12 ms of imports), nor
+    # cosim's own motorway none of the OSM networks' machinery (cosim.road.osm: 12 ms of imports), nor
     # sumolib (the checks read the network with the standard library: 0.03 s);
     # issue 9: no manager, resource tracker or worker outlives the run
     f = tmp_path / "long.toml"
@@ -267,7 +267,7 @@ def ppid(d):
     except OSError:
         return None
 kids = [d for d in os.listdir("/proc") if d.isdigit() and ppid(d) == str(os.getpid())]
-print(rc, sorted(m for m in ("pandas", "matplotlib", "libsumo", "sumolib", "cosim.sumo.osm") if m in sys.modules), kids)
+print(rc, sorted(m for m in ("pandas", "matplotlib", "libsumo", "sumolib", "cosim.road.osm") if m in sys.modules), kids)
 """
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, env=_env(),
                        timeout=300)

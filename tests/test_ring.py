@@ -1,11 +1,11 @@
-"""The ring road (cosim.sumo.ring), built with netconvert and driven with real libsumo."""
+"""The ring road (cosim.road.ring), built with netconvert and driven with real libsumo."""
 
 from __future__ import annotations
 
 import pytest
 
-from cosim.sumo import ring as ringmod
-from cosim.sumo.networks import NetworkError
+from cosim.road import ring as ringmod
+from cosim.road.networks import NetworkError
 
 pytestmark = pytest.mark.sumo
 C = 230.0  # m, Sugiyama et al. 2008
@@ -141,7 +141,7 @@ def test_one_lap_in_sumo_is_the_circumference(one_lane):
 
 
 def test_ring_is_a_network_of_networks_py(cache):
-    from cosim.sumo.networks import SpeedZone, available, network
+    from cosim.road.networks import SpeedZone, available, network
 
     assert "ring" in available()
     net = network("ring", length=C, lanes=2, cache_dir=cache)
@@ -159,13 +159,13 @@ def test_ring_is_a_network_of_networks_py(cache):
 
 @pytest.mark.parametrize("slots,hosts,expected", [(22, 1, [0]), (22, 2, [0, 11]), (10, 3, [0, 3, 6]), (4, 4, [0, 1, 2, 3])])
 def test_hosts_are_spread_evenly(slots, hosts, expected):
-    from cosim.sumo.ring_traffic import host_slots
+    from cosim.road.ring_traffic import host_slots
 
     assert host_slots(slots, hosts) == expected
 
 
 def test_plan_places_every_car_once_with_bounded_jitter(one_lane):
-    from cosim.sumo.ring_traffic import HUMAN_TYPE, plan
+    from cosim.road.ring_traffic import HUMAN_TYPE, plan
 
     ps = plan(one_lane, vehicles=22, lanes=1, host_lane=0, host_types=["h0", "h1"], jitter=1.0, seed=3)
     assert [p.vid for p in ps if p.vtype != HUMAN_TYPE] == ["host0", "host1"] and len({p.vid for p in ps}) == 22

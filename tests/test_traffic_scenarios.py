@@ -64,8 +64,8 @@ def test_shipped_traffic_scenarios_load(name):
 
 
 def test_the_bremen_network_is_its_motorway_route():
-    from cosim.sumo import osm
-    from cosim.sumo.networks import network
+    from cosim.road import osm
+    from cosim.road.networks import network
 
     net = network("highway")
     assert net.net_file.name == "highway.net.xml" and net.net_file.is_file()

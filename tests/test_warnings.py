@@ -276,7 +276,7 @@ def test_dry_start_writes_no_output_file(tmp_path):
 
 def test_reserved_options_cover_what_the_bridge_sets(tmp_path):
     from cosim.sumo.bridge import sumo_args
-    from cosim.sumo.networks import network
+    from cosim.road.networks import network
 
     (tmp_path / "r.rou.xml").write_text("<routes/>")
     text = GOOD + '\n[traffic]\nroute_files = ["r.rou.xml"]\n[sumo]\nlanechange_duration = 1.0\n'

@@ -18,8 +18,8 @@ the jam), the hosts' speed std, and the ground-frame speed of the jam (:func:`ja
 
 **Ring positions**: the log's ``x`` is the distance driven since insertion; a vehicle's position
 on the ring is (its start distance from the start of edge e0 + x) modulo the circumference,
-with the start distances of cosim.sumo.ring_traffic.placements (`start`: recomputed from the
-scenario by the runner, cosim.sumo.ring_traffic.start_distances; they are a pure function of the
+with the start distances of cosim.road.ring_traffic.placements (`start`: recomputed from the
+scenario by the runner, cosim.road.ring_traffic.start_distances; they are a pure function of the
 ring, the seed and the counts), under ``start`` in the entry.
 """
 
@@ -106,7 +106,7 @@ def ring_metrics(df, windows: Mapping[str, tuple[float, float]], *, start: Mappi
 
 def variant_ring(sc, part: Path, variant, start: Mapping[str, float]) -> dict | None:
     """variants.NAME.ring of the summary, from the part log at `part`; None off the ring or without a log.
-    `start`: m, every vehicle's start distance from the start of e0, by ID (cosim.sumo.ring_traffic.start_distances)."""
+    `start`: m, every vehicle's start distance from the start of e0, by ID (cosim.road.ring_traffic.start_distances)."""
     if sc.ring is None:
         return None
     part = Path(part)

@@ -44,7 +44,7 @@ MAX_RADAR_RANGE = 500.0
 
 # m: a ring road's circumference.  Ring studies of stop-and-go waves use 230 m (Sugiyama et al., New
 # J. Phys. 10, 2008) to a few km (Stern et al. 2018: 260 m); cosim builds it with 0.5 shape points per
-# metre (cosim.sumo.ring), 50 000 at 100 km, where a ring of 1e308 m took 12 GB before it was stopped.
+# metre (cosim.road.ring), 50 000 at 100 km, where a ring of 1e308 m took 12 GB before it was stopped.
 MAX_RING_CIRCUMFERENCE = 100_000.0
 
 

@@ -472,12 +472,12 @@ class Variant:
     blocks: tuple[Block, ...] = ()
     v2v: tuple[tuple[str, Any], ...] = tuple(V2V_DEFAULTS.items())  # the resolved [v2v] of this variant
     lead_v2v: bool = False  # v2v.lead: the lead beacons its acceleration
-    human_hosts: bool = False  # ring: the hosts never engage (cosim.sumo.ring_traffic)
+    human_hosts: bool = False  # ring: the hosts never engage (cosim.road.ring_traffic)
 
 
 @dataclass(frozen=True)
 class Ring:
-    """[ring]: the ring road and its human cars (SI; cosim.sumo.ring_traffic)."""
+    """[ring]: the ring road and its human cars (SI; cosim.road.ring_traffic)."""
 
     circumference: float  # m
     lanes: int
@@ -654,7 +654,7 @@ def _section(doc: Any, *path: Any) -> Any:
 
 @dataclass(frozen=True)
 class Penetration:
-    """traffic.penetration: hosts drawn from the demand's own cars (cosim.sumo.osm.pick_hosts)."""
+    """traffic.penetration: hosts drawn from the demand's own cars (cosim.road.osm.pick_hosts)."""
 
     rate: float  # -, share of the eligible cars that become hosts
     window: float  # s, eligible cars depart in [depart - window, depart)
@@ -670,8 +670,8 @@ def _penetration(val: Validator, d: dict, hosts: dict, route_files: list[Path]) 
     rate = tr["penetration"]
     if rate is None:
         return None
-    from ..sumo import osm
-    from ..sumo.networks import network
+    from ..road import osm
+    from ..road.networks import network
 
     net_name = d["scenario"]["network"]
     if net_name not in osm.available() or not tr["wheel_route_files"]:
@@ -705,7 +705,7 @@ def _take_over(val: Validator, d: dict, hosts: dict, penetration: Penetration | 
     with its demand, and nothing that places hosts or actors otherwise."""
     if hosts["placement"] != "take_over":
         return
-    from ..sumo import osm
+    from ..road import osm
 
     if d["scenario"]["network"] not in osm.available() or not d["traffic"]["wheel_route_files"]:
         val.fail("hosts.placement", f"take_over needs an OSM network ({', '.join(osm.available())}) and its demand "

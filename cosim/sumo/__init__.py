@@ -1,1 +1,2 @@
-"""The SUMO side of cosim: road networks (:mod:`cosim.sumo.networks`) and the libsumo bridge."""
+"""The libsumo bridge: cosim's one way into a running SUMO (the road networks it runs on are
+:mod:`cosim.road`'s)."""

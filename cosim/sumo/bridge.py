@@ -37,6 +37,8 @@ import numpy as np
 from ..events import HostFlags
 from ..hosts import Block, Group, HostStep, build_group, build_groups, group_kind, group_slices, radar_partners
 from ..logrows import CHUNK_ROWS, LogRows, Motion
+from ..road import ring_traffic
+from ..road.networks import NetworkInfo, network
 from ..scenario.model import Scenario, Variant
 from ..sensing import measurements, sense
 from ..sensors import SensorSuite
@@ -44,9 +46,8 @@ from ..stepgc import StepGC
 from ..takeover import Takeover
 from ..vehicle.params import preset
 from . import additional as addl
-from . import ring_traffic, sumolog
+from . import sumolog
 from .arrivals import Arrivals, DropArrived, LiveFlags, widen
-from .networks import NetworkInfo, network
 from .sensing import Sensors, road_facts
 from .session import Calls, SumoSession, api_errors
 
@@ -160,7 +161,7 @@ class CoSimulation:
         self.groups: list[Group] = []
         self.t0 = 0.0  # SUMO time of scenario time 0
         # the step at which the hosts engage (0: from the start; None: never); before it, on the ring,
-        # they drive as human cars (cosim.sumo.ring_traffic)
+        # they drive as human cars (cosim.road.ring_traffic)
         self.k_engage = ring_traffic.engage_step(sc, variant)
 
     def _set_blocks(self, blocks: Sequence[Block]) -> None:
@@ -343,10 +344,10 @@ class CoSimulation:
     def _take_over_platoon(self, api, vtypes: Sequence[str]) -> np.ndarray:
         """hosts.placement = "take_over": the demand car in lane hosts.lane of the route edge at
         hosts.depart_pos that is nearest at or behind that position, and its followers (SUMO's
-        getFollower, cosim.sumo.osm.platoon), become the string's hosts where they are: they keep
+        getFollower, cosim.road.osm.platoon), become the string's hosts where they are: they keep
         their IDs, lanes, positions and speeds, take their block's vType and the rest of the main
         route.  So host i's leader is host i-1, as in an inserted string.  Returns their speeds (m/s)."""
-        from .osm import front_car, platoon
+        from ..road.osm import front_car, platoon
 
         h = self.sc.hosts
         i, pos = self._place(api, h.depart_pos)

@@ -29,14 +29,14 @@ plus the minGap of the vehicle behind (measured with SUMO 1.28 on A10KW: 306 of 
 159 of 162 follower gaps agree to 0.01 m; in 3 cases the lane-change model's follower is not the one
 ``getFollower`` returns).  The record does not name the follower, so
 :func:`gap_ahead` decides from the host's own position whether a change ended in the host's lane
-ahead of it: the lane is followed along the host's :class:`cosim.sumo.osm.Route` (its
+ahead of it: the lane is followed along the host's :class:`cosim.road.osm.Route` (its
 ``through_lanes``), so a change on the next edge, across a junction, is found too.
 
 With ``--lanechange-output.started`` / ``.ended`` SUMO also writes ``<changeStarted>`` /
 ``<changeEnded>`` for manoeuvres that take time (``--lanechange.duration`` or the sublane model);
 they are read as well (``LaneChange.phase``).
 
-No libsumo here: a pure parser and geometry on :mod:`cosim.sumo.osm` data.
+No libsumo here: a pure parser and geometry on :mod:`cosim.road.osm` data.
 """
 
 from __future__ import annotations
@@ -47,7 +47,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
 
-from .osm import Route
+from ..road.osm import Route
 
 _PHASES = {"change": "change", "changeStarted": "started", "changeEnded": "ended"}
 

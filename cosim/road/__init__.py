@@ -1,4 +1,10 @@
-"""Road facts that the scenario, the SUMO-free harness and the SUMO bridge share.
+"""The road: what the scenario, the SUMO-free harness and the SUMO bridge share about it.
+
+The package holds the road's data, below all three: this module's facts, and the networks in
+its submodules (:mod:`cosim.road.networks`: cosim's own networks and SUMO's OSM ones, built
+with netconvert and read with sumolib; :mod:`cosim.road.osm`: the OSM networks' routes and
+demand; :mod:`cosim.road.ring` and :mod:`cosim.road.ring_traffic`: the ring road and its
+cars).  None of them imports libsumo: only the bridge (:mod:`cosim.sumo`) runs SUMO.
 
 * `SpeedZone`: a speed-limit zone by position along a route, with `check_zones` (no
   overlap), the one place these rules live;
@@ -7,7 +13,7 @@
 * `sumo_home`: where the SUMO installation of the eclipse-sumo wheel is (its binaries, and
   the networks and route files shipped in ``tools/game``).
 
-Pure Python and numpy: this module imports nothing of cosim and nothing of SUMO at import
+This module is pure Python and numpy: it imports nothing of cosim and nothing of SUMO at import
 time (`sumo_home` imports the `sumo` package lazily, which only locates the wheel).
 """
 
@@ -21,7 +27,7 @@ from typing import Iterable
 import numpy as np
 
 MIN_ZONE_LENGTH = 1.0  # m, shorter zones are refused
-MAX_LANES = 8  # lanes of the largest own motorway or ring cosim builds (cosim.sumo.networks; a scenario bound)
+MAX_LANES = 8  # lanes of the largest own motorway or ring cosim builds (cosim.road.networks; a scenario bound)
 RING_DEFAULT_CIRCUMFERENCE = 230.0  # m, Sugiyama et al. (2008): 22 cars on a 230 m circuit
 _TOL = 1e-6  # m, zones closer than this do not overlap
 

@@ -6,7 +6,7 @@
   zones on them (:class:`SpeedZone`).  These are written into the edge file as netconvert
   ``<split pos=".." speed=".."/>`` elements before the build, so each set of zones is a network
   of its own, with its own cache folder.
-* ``ring`` is cosim's own ring road (cosim.sumo.ring): a circle of a given circumference
+* ``ring`` is cosim's own ring road (cosim.road.ring): a circle of a given circumference
   (default 230 m, Sugiyama et al. 2008) and lane count, built from generated plain XML, with
   rerouters in an additional file so that vehicles circulate forever.  Its main route is the
   ring's edges once round, and ``NetworkInfo.additional_files`` names the file to load.
@@ -40,7 +40,7 @@ from ..resources import data_dir
 # SpeedZone, NetworkError, MIN_ZONE_LENGTH, MAX_LANES, RING_DEFAULT_CIRCUMFERENCE and sumo_home live in
 # cosim.road (below the scenario, which reads them without this module); re-exported here because the CLI,
 # the bridge and tests/test_networks.py import them from this module.
-from ..road import (  # noqa: F401
+from . import (  # noqa: F401
     MAX_LANES,
     MIN_ZONE_LENGTH,
     RING_DEFAULT_CIRCUMFERENCE,
@@ -112,7 +112,7 @@ _SPECS: tuple[_Spec, ...] = (
     _Spec("onramp", "plain", ("mw_in", "mw_accel", "mw_out"), ("ramp", "mw_accel", "mw_out"), MIT_LICENCE),
     _Spec("ring", "ring", ("e0", "e1", "e2", "e3"), (), MIT_LICENCE, resizable=True),
     _Spec("A10KW", "osm", ("264306385", "264308375", "264308383", "4054057", "264308376"), (), OSM_LICENCE),
-    # Bremen (tools/game/highway): the hosts' route is the motorway route bremen_main (cosim.sumo.osm),
+    # Bremen (tools/game/highway): the hosts' route is the motorway route bremen_main (cosim.road.osm),
     # which the on-ramp bremen_ramp (the ramp route here) merges into at 827-1040 m
     _Spec("highway", "osm", ("145354574", "189597495", "E0", "191842213", "153177809", "153177820"),
           ("153180751", "201283198", "201283198.145", "201283198.145.16", "E0", "191842213", "153177809", "153177820"),
@@ -234,7 +234,7 @@ def _osm_network(spec: _Spec) -> NetworkInfo:
 
 
 def _ring_network(spec: _Spec, cache_dir: Path | None, length: float | None, lanes: int | None) -> NetworkInfo:
-    """The ring road (cosim.sumo.ring) as a NetworkInfo: its edges once round are the main route."""
+    """The ring road (cosim.road.ring) as a NetworkInfo: its edges once round are the main route."""
     from . import ring as ringmod  # noqa: PLC0415  (ring imports this module)
 
     circumference = RING_DEFAULT_CIRCUMFERENCE if length is None else length

@@ -5,7 +5,7 @@ For Sugiyama-style experiments (Sugiyama et al. 2008: 22 cars on a 230 m ring) a
 The network.  `n_edges` (default 4) edges e0 .. e{n-1}, each a quarter (1/n) of a circle,
 from node n_i to n_{i+1}, closing the loop; `lanes` lanes per edge (spreadType "center", so
 the lanes lie symmetrically about the circle).  Plain node/edge XML is written and built with
-netconvert, through cosim.sumo.networks (its netconvert, options, environment, cache folder
+netconvert, through cosim.road.networks (its netconvert, options, environment, cache folder
 and cache check are reused, not copied), and cached per (circumference, lanes, n_edges, speed,
 netconvert version).
 
@@ -153,7 +153,7 @@ def additional_xml(n_edges: int) -> str:
     edges = [f"e{i}" for i in range(n_edges)]
     a, b = edges[0], edges[n_edges // 2]
     lines = ['<?xml version="1.0" encoding="UTF-8"?>',
-             "<!-- cosim ring road: vehicles circulate forever (see cosim/sumo/ring.py) -->", "<additional>"]
+             "<!-- cosim ring road: vehicles circulate forever (see cosim/road/ring.py) -->", "<additional>"]
     for i in range(n_edges):
         lines.append(f'    <route id="ring_from_{edges[i]}" edges="{" ".join(edges[i:] + edges[:i])}"/>')
     for name, on, dest in (("ring_rr_a", a, b), ("ring_rr_b", b, a)):

@@ -2,7 +2,7 @@
 
 A ring scenario (``scenario.network = "ring"``, the ``[ring]`` table, docs/ring.md) puts
 ``ring.vehicles`` cars on every lane of a ring of ``ring.circumference`` metres, evenly spaced
-(:meth:`cosim.sumo.ring.RingInfo.slots`) with a small random offset each (``ring.jitter``,
+(:meth:`cosim.road.ring.RingInfo.slots`) with a small random offset each (``ring.jitter``,
 drawn from the scenario's seed) that seeds the instability.  On ``hosts.lane`` the cosim
 hosts take some of the slots, spread evenly round the ring; every other slot is a human car
 driven by SUMO with the car-following model ``ring.model`` and the vType attributes of
@@ -61,7 +61,7 @@ def vtypes_xml(ring: Any, host_lengths: Sequence[float]) -> str:
 
 
 def network_size(sc: Any) -> dict[str, Any]:
-    """The keyword arguments of cosim.sumo.networks.network for the scenario `sc` (its ring's size)."""
+    """The keyword arguments of cosim.road.networks.network for the scenario `sc` (its ring's size)."""
     return {} if sc.ring is None else {"length": sc.ring.circumference, "lanes": sc.ring.lanes}
 
 
@@ -76,7 +76,7 @@ def engage_step(sc: Any, variant: Any) -> int | None:
 
 
 def ring_info(sc: Any):
-    """The scenario's RingInfo (cosim.sumo.ring; built and cached)."""
+    """The scenario's RingInfo (cosim.road.ring; built and cached)."""
     from .ring import ring  # noqa: PLC0415
 
     return ring(sc.ring.circumference, sc.ring.lanes)

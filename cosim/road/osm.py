@@ -19,7 +19,7 @@ For each network this module gives (:class:`OsmNetwork`):
   lane drops and junctions are all read from the net.
 
 The result is computed once per set of input files and cached as JSON in the per-user cache folder
-(:func:`cosim.sumo.networks.cache_root`, sub-folder ``osm/``).  The key is a sha256 of the net and
+(:func:`cosim.road.networks.cache_root`, sub-folder ``osm/``).  The key is a sha256 of the net and
 demand files, sumolib's version, the route specifications and this module's source.
 
 Hosts can be drawn from the demand's own vehicles:
@@ -336,7 +336,7 @@ def route_names() -> list[str]:
 def osm_network(name: str, *, cache_dir: Path | None = None) -> OsmNetwork:
     """The OSM network `name` with its demand and routes, from the cache or computed and cached.
 
-    `cache_dir` is the networks cache folder (default :func:`cosim.sumo.networks.cache_root`); the
+    `cache_dir` is the networks cache folder (default :func:`cosim.road.networks.cache_root`); the
     data goes into its ``osm/`` sub-folder.  Raises NetworkError for an unknown name, a file
     missing from the wheel, or a route that the net does not connect.
     """
@@ -369,7 +369,7 @@ def find_route(route_name: str, *, cache_dir: Path | None = None) -> Route:
 
 
 def network_info(route_name: str, *, cache_dir: Path | None = None) -> NetworkInfo:
-    """A :class:`cosim.sumo.networks.NetworkInfo` whose main route is `route_name` (for the bridge)."""
+    """A :class:`cosim.road.networks.NetworkInfo` whose main route is `route_name` (for the bridge)."""
     r = find_route(route_name, cache_dir=cache_dir)
     net = osm_network(r.network, cache_dir=cache_dir)
     limits = tuple(sorted({round(s.value, 6) for s in r.limits}))
