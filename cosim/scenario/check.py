@@ -35,9 +35,9 @@ from pathlib import Path
 
 from ..kinds import controller_kind
 from ..profiles import LeadProfile, Piecewise
-from ..sumo import additional as addl
 from ..road.networks import NetworkError, NetworkInfo, network
 from ..road.ring_traffic import network_size
+from ..sumo import additional as addl
 from ..vehicle.params import preset
 from .model import Scenario, load
 from .schema import ScenarioError, ScenarioWarning, Validator, excerpt
