@@ -65,24 +65,30 @@ def warm_parent(sc: Scenario, names: Sequence[str], gui: bool) -> None:
 
 @contextmanager
 def _cache_loads_without_refresh():
-    """Inside the block, numba loads a kernel from its disk cache without first refreshing every
-    compiler registry.
+    """Inside the block, numba loads cosim's own kernels from its disk cache without first
+    refreshing every compiler registry.
 
     Before each cache load, numba's ``Cache.load_overload`` calls the target context's
     ``refresh()``.  That imports and installs the typing and lowering registries of everything
     numba can compile (its array, string, list, dict, set, random and linalg implementations), to
     compile with.  Cached machine code is not compiled: it only needs the symbols it calls to be
-    there when it is linked.  Those are numba's C helpers, installed when the target context is
-    made; the runtime's allocation functions (NRT), installed by ``rtsys.initialize``; and the
-    string hash secret, which ``numba.cpython.hashing`` installs when it is imported.  So the
-    load here does just those two things.  (Skipping the refresh without initialising NRT
-    segfaults: sixth session.)  Measured on the 2-core machine: the parent's warm-up for Fig. 5
-    0.20 -> 0.12-0.14 s.
+    there when it is linked.  Those are numba's C helpers and the C math functions, installed when
+    the target context is made; the runtime's allocation functions (NRT), installed by
+    ``rtsys.initialize``; and the string hash secret, which ``numba.cpython.hashing`` installs when
+    it is imported.  So the load here does just those two things.  The rest of what a cached
+    kernel needs, its environment and the set-up it registered (``reload_init``: the parallel
+    threading layer, for one), is restored by the load itself (``CompileResult._rebuild``), with or
+    without the refresh.  (Skipping the refresh without initialising NRT segfaults: sixth session.)
+    Measured on the 2-core machine: the parent's warm-up for Fig. 5 0.20 -> 0.11-0.14 s.
 
-    A cache miss still compiles as usual: the compiler refreshes the registries itself.  So does a
-    worker that loads a kernel the warm-up did not.  Where numba's internals are not what this
-    expects, the block changes nothing.  tests/test_warm_kernels.py checks, in fresh processes,
-    that the kernels loaded this way give the same log, bit for bit, as after a full refresh."""
+    Only cosim's njit kernels (a FunctionCache of a function in a cosim module) load this way; any
+    other cache, such as a ufunc's whose wrapper is built after the load, loads as numba does.  A
+    cache miss still compiles as usual: the compiler refreshes the registries itself.  So does a
+    worker that loads a kernel the warm-up did not.  Where numba's ``load_overload`` is not the
+    one this was written against (numba 0.68.1's: refresh, then the guarded ``_load_overload``),
+    the block changes nothing.  tests/test_warm_kernels.py checks, in fresh processes, that the
+    kernels loaded this way are cache hits that give the same log, byte for byte, as after a full
+    refresh."""
     try:
         from numba.core import caching
         from numba.core.runtime import rtsys
@@ -90,12 +96,15 @@ def _cache_loads_without_refresh():
         yield
         return
     full = caching.Cache.__dict__.get("load_overload")
-    if full is None or not callable(getattr(caching.Cache, "_load_overload", None)) \
-            or not callable(getattr(rtsys, "initialize", None)):
+    code = getattr(full, "__code__", None)
+    if code is None or set(code.co_names) != _LOAD_OVERLOAD_NAMES or not callable(getattr(rtsys, "initialize", None)):
         yield
         return
 
     def load_overload(self, sig, target_context):
+        py_func = getattr(self, "_py_func", None)
+        if type(self) is not caching.FunctionCache or not getattr(py_func, "__module__", "").startswith("cosim."):
+            return full(self, sig, target_context)
         rtsys.initialize(target_context)  # once per process; later calls return at once
         import numba.cpython.hashing  # noqa: F401 (its import installs the hash secret's symbols)
 
@@ -107,6 +116,11 @@ def _cache_loads_without_refresh():
         yield
     finally:
         caching.Cache.load_overload = full
+
+
+# the names numba's Cache.load_overload uses (0.68.1): a refresh, then the guarded load; another
+# body (a later numba doing more before a load) leaves the load as it is
+_LOAD_OVERLOAD_NAMES = {"refresh", "_guard_against_spurious_io_errors", "_load_overload"}
 
 
 @contextmanager

@@ -66,8 +66,7 @@ def test_a_variant_after_the_warm_up_loads_no_kernel(scenario, tmp_path):
 
 
 SAME = r"""
-import contextlib, json, sys, tempfile
-import pyarrow.parquet as pq
+import contextlib, json, sys
 from cosim.scenario.model import load
 from cosim import prewarm, runner
 
@@ -78,13 +77,17 @@ sc = load(sys.argv[1])
 names = [v.name for v in sc.variants]
 prewarm.warm_kernels(sc, names)
 refreshed = "numba.np.arraymath" in sys.modules  # one of the registries a refresh imports
+import gc, numba
+mine = [o for o in gc.get_objects() if isinstance(o, numba.core.registry.CPUDispatcher)
+        and o.py_func.__module__.startswith("cosim.")]
+hits, misses = (sum(sum(getattr(d, c).values()) for d in mine) for c in ("_cache_hits", "_cache_misses"))
 for v in names:
     r = runner.run_variant_to_parquet(sc, v, sys.argv[3] + "/" + v)
     assert r["complete"], r
 # numba still compiles as before afterwards: the compiler refreshes what the load skipped
-import numba, numpy as np
+import numpy as np
 got = numba.njit(lambda a: np.sort(a)[::-1].cumsum()[-1] + np.linalg.norm(a))(np.array([3.0, 4.0]))
-print(json.dumps({"refreshed": refreshed, "compiled": got}))
+print(json.dumps({"refreshed": refreshed, "compiled": got, "hits": hits > 0, "misses": misses}))
 """
 
 
@@ -95,14 +98,16 @@ def test_the_light_cache_load_gives_the_full_refresh_log_bit_for_bit(tmp_path):
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     env.pop("COSIM_NO_NUMBA", None)
     out = {}
-    for how in ("light", "full"):
+    for how in ("full", "light"):  # the full run first: it fills numba's cache where it is empty (a fresh
+        # checkout, an edited kernel module), so that the light run loads every kernel from it
         (tmp_path / how).mkdir()
         p = subprocess.run([sys.executable, "-c", SAME, str(ROOT / "scenarios" / "paper_fig5.toml"), how,
                             str(tmp_path / how)], capture_output=True, text=True, env=env, cwd=tmp_path, timeout=300)
         assert p.returncode == 0, p.stderr[-3000:]
         out[how] = json.loads(p.stdout.strip().splitlines()[-1])
-    assert out["light"] == {"refreshed": False, "compiled": 12.0}  # the light load was taken; compiling works
-    assert out["full"] == {"refreshed": True, "compiled": 12.0}
+    # the light load was taken, for cached kernels (hits, no compile), and compiling works afterwards
+    assert out["light"] == {"refreshed": False, "compiled": 12.0, "hits": True, "misses": 0}
+    assert out["full"]["refreshed"] and out["full"]["compiled"] == 12.0
     for v in ("acc", "edacc"):  # the same file, byte for byte (the writer adds no time stamp)
         light, full = ((tmp_path / how / v / "log.parquet").read_bytes() for how in ("light", "full"))
         assert pq.read_metadata(tmp_path / "light" / v / "log.parquet").num_rows > 10_000
