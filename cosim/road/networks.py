@@ -38,8 +38,9 @@ from typing import Any, Callable, Iterable, Sequence
 from ..resources import data_dir
 
 # SpeedZone, NetworkError, MIN_ZONE_LENGTH, MAX_LANES, RING_DEFAULT_CIRCUMFERENCE and sumo_home live in
-# cosim.road (below the scenario, which reads them without this module); re-exported here because the CLI,
-# the bridge and tests/test_networks.py import them from this module.
+# cosim.road (the package: what the scenario's model reads without building a network); re-exported here
+# beside network() for the modules that build or check networks (the scenario's checks, the OSM and ring
+# modules, the fuzzer) and the tests.
 from . import (  # noqa: F401
     MAX_LANES,
     MIN_ZONE_LENGTH,

@@ -270,8 +270,13 @@ class CoSimulation:
         elif h.placement == "take_over":  # a platoon of the demand's cars becomes the string, here and now
             v0 = self._take_over_platoon(api, [types[j].id for j in self.block_of])
         elif sc.ring is not None:
-            self.ring_placements = ring_traffic.insert_ring(api, sc, [types[j].id for j in self.block_of],
-                                                            self.block_of, engaged=self.k_engage == 0)
+            # hosts that are not engaged yet drive as their block's human twin
+            ring_types = ([types[j].id for j in self.block_of] if self.k_engage == 0
+                          else [ring_traffic.host_human_type(int(j)) for j in self.block_of])
+            self.ring_placements = ring_traffic.placements(sc, ring_types)
+            for p in self.ring_placements:  # every car of the ring, now, at hosts.speed
+                api.vehicle.add(p.vid, p.route, typeID=p.vtype, depart="now", departLane=str(p.lane),
+                                departPos=f"{p.pos:.6f}", departSpeed=f"{h.speed:.6f}")
         else:
             self.depart_dist = self.depart_distances(v0)
             for vid, p, j in zip(self.host_ids, self.depart_dist, self.block_of):
