@@ -3,7 +3,7 @@
 A ring scenario's human cars (docs/ring.md) drive with `ring.model`, one of HUMAN_MODELS, each
 attribute at its default here unless `ring.params` sets it (the scenario checks the bounds).
 cosim.road.ring_traffic writes their vTypes and places them; the scenario reads the names,
-defaults and bounds from here, without the bridge's modules (tests/test_layers.py).
+defaults and bounds from here (a module of data alone).
 """
 
 from __future__ import annotations
