@@ -42,16 +42,7 @@ from .control.edacc import EDACC, Decision, Measurements
 from .control.fused import fuse
 from .control.params import ControllerParams
 from .control.plants import make_plant
-from .kinds import (
-    CONTROLLERS,
-    EDACC_CONFIGS,
-    HOST_STARTS,
-    KINDS,
-    PLANTS,
-    V2V_CONTROLLERS,
-    ControllerKind,
-    controller_kind,
-)
+from .kinds import HOST_STARTS, KINDS, ControllerKind, controller_kind
 from .v2v import ChannelParams, V2VChannel
 from .vehicle.params import VehicleParams, preset
 
@@ -59,9 +50,9 @@ from .vehicle.params import VehicleParams, preset
 # cosim.vehicle.engine.throttle_for): the powertrain can give no more acceleration
 FULL_THROTTLE = 1.0 - 1e-9
 
-__all__ = ["GROUPS", "CONTROLLERS", "EDACC_CONFIGS", "PLANTS", "Block", "CACCGroup", "Group", "HostBlock", "radar_partners",
-           "HostGroup", "HostStep", "SumoDriven", "V2V_CONTROLLERS",
-           "BUILDERS", "GroupKind", "HOST_STARTS", "build_group", "build_groups", "cosim_driven", "group_kind", "group_slices",
+__all__ = ["GROUPS", "Block", "CACCGroup", "Group", "HostBlock", "radar_partners",
+           "HostGroup", "HostStep", "SumoDriven",
+           "BUILDERS", "GroupKind", "build_group", "build_groups", "cosim_driven", "group_kind", "group_slices",
            "sumo_driven"]
 
 

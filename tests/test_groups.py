@@ -9,7 +9,6 @@ from cosim.control.edacc import EDACC, Measurements
 from cosim.control.params import ControllerParams
 from cosim.control.plants import DrivelineVehicle, LagVehicle
 from cosim.hosts import (
-    CONTROLLERS,
     GROUPS,
     HostBlock,
     HostGroup,
@@ -18,6 +17,7 @@ from cosim.hosts import (
     build_groups,
     group_slices,
 )
+from cosim.kinds import CONTROLLERS
 from cosim.scenario import model
 
 

@@ -59,7 +59,7 @@ import numpy as np
 from ..v2v import Received
 from .edacc import Decision, Measurements
 from .modes import Mode
-from .params import CACC_SETTABLE, CACCParams, ControllerParams  # noqa: F401 (CACC_SETTABLE re-exported)
+from .params import CACCParams
 
 
 @dataclass

@@ -26,7 +26,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from ..humans import HUMAN_LENGTH, HUMAN_MODELS, HumanAttr  # noqa: F401  (re-exported)
+from ..humans import HUMAN_LENGTH, HUMAN_MODELS
 from ..xmlattr import quoteattr
 
 HUMAN_TYPE = "cosim_ring_human"
@@ -151,6 +151,6 @@ def markdown_table() -> str:
     return "\n".join(lines).rstrip()
 
 
-__all__ = ["HUMAN_LENGTH", "HUMAN_MODELS", "HUMAN_TYPE", "HumanAttr", "Placement", "engage_step", "host_human_type",
+__all__ = ["HUMAN_TYPE", "Placement", "engage_step", "host_human_type",
            "host_slots", "human_attrs", "markdown_table", "network_size", "placements", "plan", "ring_info",
            "start_distances", "vtypes_xml"]
