@@ -230,16 +230,13 @@ class CoSimulation:
         raise AssertionError("unreachable")
 
     def _add(self, api, vid: str, vtype: str, dist: float, lane: int, speed: float) -> None:
+        """Insert `vid` now at route distance `dist` (m) of the main route, at `speed` (m/s)."""
         i, pos = self._place(api, dist)
         rid = f"cosim_route_{i}"
         if rid not in self._routes:
             api.route.add(rid, list(self.route[i:]))
             self._routes.add(rid)
-        try:
-            api.vehicle.add(vid, rid, typeID=vtype, depart="now", departLane=str(lane),
-                            departPos=f"{pos:.6f}", departSpeed=f"{speed:.6f}")
-        except api_errors(api) as e:
-            raise BridgeError(f"cannot add {vid}: {e}") from None
+        _add_on(api, vid, rid, vtype, lane, pos, speed)
 
     def depart_distances(self, v0: float) -> np.ndarray:
         """Route distance of each host's front at insertion: host 0 first, the last at depart_pos.
@@ -275,8 +272,7 @@ class CoSimulation:
                           else [ring_traffic.host_human_type(int(j)) for j in self.block_of])
             self.ring_placements = ring_traffic.placements(sc, ring_types)
             for p in self.ring_placements:  # every car of the ring, now, at hosts.speed
-                api.vehicle.add(p.vid, p.route, typeID=p.vtype, depart="now", departLane=str(p.lane),
-                                departPos=f"{p.pos:.6f}", departSpeed=f"{h.speed:.6f}")
+                _add_on(api, p.vid, p.route, p.vtype, p.lane, p.pos, h.speed)
         else:
             self.depart_dist = self.depart_distances(v0)
             for vid, p, j in zip(self.host_ids, self.depart_dist, self.block_of):
@@ -678,6 +674,16 @@ class CoSimulation:
             if c.leave_at is not None and not st["left"] and t >= c.leave_at - eps:
                 api.vehicle.changeLane(vid, c.from_lane, 1e6)
                 st["left"] = True
+
+
+def _add_on(api, vid: str, route: str, vtype: str, lane: int, pos: float, speed: float) -> None:
+    """Insert `vid` now on `route`, `pos` m along its first edge, at `speed` (m/s); SUMO refusing it
+    is a BridgeError."""
+    try:
+        api.vehicle.add(vid, route, typeID=vtype, depart="now", departLane=str(lane),
+                        departPos=f"{pos:.6f}", departSpeed=f"{speed:.6f}")
+    except api_errors(api) as e:
+        raise BridgeError(f"cannot add {vid}: {e}") from None
 
 
 def run_variant(sc: Scenario, variant: Variant, work_dir: Path, writer, *, gui: bool = False,
