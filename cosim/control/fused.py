@@ -72,7 +72,6 @@ class FusedEDACC:
         k = self._per_dt.get(dt)
         if k is None:
             k = self._constants(dt)
-        dtf, decay, d_drift, d_loss, n_sub = k
         n, c, ch, pl = self.n, self.controller, self.checks, self.plant
         fl = np.empty((10, n))  # a_des v_ref d_des d_min d_max | v_next throttle brake w_e v(state)
         fb = np.empty((2, n), np.bool_)  # engaged, the Fault flag seen
@@ -84,31 +83,25 @@ class FusedEDACC:
             rec, nt = ch._rec_no_ids, ch._no_ids
         else:
             rec = ch._rec
-        checks = (rec, dtf, d_drift, d_loss, _LEGAL, True, ch._gap, ch._vl, ch._v, ch._drift, ch._still, ch._still_t,
-                  ch._losses, ch._limit, ch._next, ch._set_prev, ch.latched, ch.failed, m.v, m.gap, m.v_leader, nt,
-                  m.v_limit, m.next_limit, m.set, ch._out)
+        # every array once (numba unboxes each argument it is given, about 0.1 us apiece): the kernel
+        # hands the same objects to the three kernels (cosim/control/group_kernel.py)
+        meas = (m.v, m.gap, m.v_leader, m.v_set, m.v_limit, m.next_limit, m.next_limit_dist, m.grade, m.flat, m.set,
+                m.fault, nt)
+        chk = (rec, _LEGAL, ch._gap, ch._vl, ch._v, ch._drift, ch._still, ch._still_t, ch._losses, ch._limit,
+               ch._next, ch._set_prev, ch.latched, ch.failed, ch._out)
         fsm = c.fsm
-        ctrl = (c._rec, dtf, decay) + self._table + (
-            fsm.mode, fsm.time_in_mode, c.integral, c.v_ref_f, c.a_prev, c.flat_hold, c.gap_integral, c.prev_gap,
-            c.ref_gap, c.vl_prev, c.a_lead, m.v, m.gap, m.v_leader, m.v_set, m.v_limit, m.next_limit,
-            m.next_limit_dist, m.flat, m.set, fault, self._no_load if m.full_load is None else m.full_load, mode,
-            a_des, engaged, fl[1], fl[2], fl[3], fl[4])
-        inputs = (m.v, m.gap, m.v_leader, m.v_set, m.v_limit, m.next_limit, m.next_limit_dist, m.grade, m.flat, m.set,
-                  m.fault, nt)
+        ctl = (c._rec,) + self._table + (fsm.mode, fsm.time_in_mode, c.integral, c.v_ref_f, c.a_prev, c.flat_hold,
+                                         c.gap_integral, c.prev_gap, c.ref_gap, c.vl_prev, c.a_lead)
         p = pl.model
-        v_next, v_new = fl[5], fl[9]
         if self.lag:
-            act = (pl._rec, a_des, engaged, m.grade, m.flat, n_sub, p.dt, p.tau, pl._e, p.v, p.a, p.flat, v_new)
-            self._kernel(n, inputs, self._checks_on, checks, m.fault, ch.latched, fault, ctrl, act,
-                         p.brake, p.engine_speed, p.gear, fl[7], fl[8], gear_now, fl[6])
+            plant = (pl._rec, p.dt, p.tau, pl._e, p.v, p.a, p.flat, p.brake, p.engine_speed, p.gear)
         else:
             eth, ew, etq, R = pl._arrays
-            act = (pl._rec, eth, ew, etq, R, pl.llc.band, a_des, engaged, m.grade, m.flat, dtf, n_sub,
-                   p.v, p.brake, p.gear, p.time_in_gear, p.engine_speed, p.engine_torque, p.flat, pl.llc.braking,
-                   v_new, fl[6], fl[7], fl[8], gear_now)
-            self._kernel(n, inputs, self._checks_on, checks, m.fault, ch.latched, fault, ctrl, act)
-        v_next[:] = v_new
-        p.v = v_new
+            plant = (pl._rec, eth, ew, etq, R, pl.llc.band, p.v, p.brake, p.gear, p.time_in_gear, p.engine_speed,
+                     p.engine_torque, p.flat, pl.llc.braking)
+        self._kernel(n, meas, self._no_load if m.full_load is None else m.full_load, self._checks_on, k, chk, ctl,
+                     plant, fl, fb, mode, gear_now)  # (k: dt, decay, d_drift, d_loss, n_sub)
+        v_next, p.v = fl[5], fl[9]  # (the kernel copied the plant's new speed into v_next)
         d = Decision(mode=mode, a_des=a_des, engaged=engaged, v_ref=fl[1], d_des=fl[2], d_min=fl[3], d_max=fl[4],
                      fault=fault)
         return d, Actuation(fl[6], fl[7], fl[8], gear_now, v_next)

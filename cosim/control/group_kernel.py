@@ -5,17 +5,21 @@ calls a step (`plausibility_step`, `edacc_step`, `driveline_actuate` or `lag_act
 behind a Python wrapper that checked its arguments and built its outputs.  At N = 1 those
 wrappers and numba's dispatch of ~90 arguments cost more than the arithmetic.  The kernels
 here call the same three kernels, unchanged and in the same order, from one compiled call
-(cosim/control/fused.py builds their argument tuples):
+(cosim/control/fused.py gathers their arrays):
 
-1. `plausibility_step(*checks)` with latching (Plausibility.apply), when `checks_on`;
+1. `plausibility_step` with latching (Plausibility.apply), when `checks_on`;
 2. the Fault flag the EDACC sees: fault_in | latched where any host is latched (else fault_in);
-3. `edacc_step(*ctrl)`, whose `fault_in` argument is that array;
-4. `driveline_actuate(*act)` (or `lag_actuate(*act)` and the lag plant's constant actuator
-   columns), whose `a_des` and `engaged` arguments are the arrays `edacc_step` just filled.
+3. `edacc_step`, whose `fault_in` argument is that array;
+4. `driveline_actuate` (or `lag_actuate` and the lag plant's constant actuator columns),
+   whose `a_des` and `engaged` arguments are the arrays `edacc_step` just filled.
 
-The data flow between the calls goes through arrays that appear in two tuples (the caller
-passes the same objects), so the laws are composed here, never rewritten.  The inputs'
-lengths are checked once per call in compiled code (`check_lengths`), not per argument in Python.
+Each array comes in once, in one of a few tuples by owner (the Measurements, the checks', the
+controller's and the plant's state, the outputs' blocks), and the kernel hands the same object
+to every law that reads or writes it: numba unboxes every array it is passed, about 0.1 us each,
+and passing each law its own argument tuple (107 arrays and numbers, the Measurements three
+times over) cost more than the arithmetic at N = 1 (benchmarks/README.md, "Eighth session").
+The laws are composed here, never rewritten.  The inputs' lengths are checked once per call in
+compiled code (`check_lengths`), not per argument in Python.
 """
 
 from __future__ import annotations
@@ -37,45 +41,75 @@ def check_lengths(n, inputs):
             raise ValueError("a Measurements array does not have one entry per host of the group")
 
 
-@njit(cache=False)  # compiled into the group kernels
-def effective_fault(checks_on, checks, fault_in, latched, fault_eff):
-    """Plausibility.apply (step 1) and the Fault flag the EDACC sees (step 2), into fault_eff."""
-    n_latched = 0
-    if checks_on:
-        n_latched = plausibility_step(*checks)
-    for k in range(fault_in.size):
-        fault_eff[k] = fault_in[k] or (n_latched > 0 and latched[k])
-
-
 def _kernels(salt: str):
     # `salt`: the hash of the modules whose kernels these call (cosim.vehicle.jit.source_salt)
 
     @njit
-    def edacc_driveline_step(n, inputs, checks_on, checks, fault_in, latched, fault_eff, ctrl, act):
+    def edacc_driveline_step(n, meas, full_load, checks_on, scal, chk, ctl, plant, fl, fb, mode, gear_now):
         """One step of EDACC hosts on the driveline: checks, EDACC, LLC + plant (see the module doc)."""
         salt  # noqa: B018 - part of numba's cache key
-        check_lengths(n, inputs)
-        effective_fault(checks_on, checks, fault_in, latched, fault_eff)
-        edacc_step(*ctrl)
-        driveline_actuate(*act)
+        fault = effective_fault(n, meas, checks_on, scal, chk, fb[1])
+        control(meas, full_load, scal, ctl, fault, fl, fb, mode)
+        v, gap, vl, v_set, v_limit, next_limit, next_dist, grade, flat, set_, fault_in, new_target = meas
+        dt, decay, d_drift, d_loss, n_sub = scal
+        rec, eth, ew, etq, R, band, pv, brake, gear, time_in_gear, engine_speed, engine_torque, pflat, braking = plant
+        driveline_actuate(rec, eth, ew, etq, R, band, fl[0], fb[0], grade, flat, dt, n_sub, pv, brake, gear,
+                          time_in_gear, engine_speed, engine_torque, pflat, braking, fl[9], fl[6], fl[7], fl[8],
+                          gear_now)
+        fl[5, :] = fl[9]  # v_next: a copy of the plant's new speed (fl[9] becomes the plant's state)
 
     @njit
-    def edacc_lag_step(n, inputs, checks_on, checks, fault_in, latched, fault_eff, ctrl, act,
-                       brake, engine_speed, gear, brake_now, w_now, gear_now, throttle):
+    def edacc_lag_step(n, meas, full_load, checks_on, scal, chk, ctl, plant, fl, fb, mode, gear_now):
         """One step of EDACC hosts on the lag plant (Eq. 12), with its constant actuator columns
         (brake torque, engine speed and 1-based gear as the plant holds them; no throttle: NaN)."""
         salt  # noqa: B018
-        check_lengths(n, inputs)
-        effective_fault(checks_on, checks, fault_in, latched, fault_eff)
-        edacc_step(*ctrl)
-        lag_actuate(*act)
+        fault = effective_fault(n, meas, checks_on, scal, chk, fb[1])
+        control(meas, full_load, scal, ctl, fault, fl, fb, mode)
+        v, gap, vl, v_set, v_limit, next_limit, next_dist, grade, flat, set_, fault_in, new_target = meas
+        dt, decay, d_drift, d_loss, n_sub = scal
+        rec, h, tau, e, pv, a, pflat, brake, engine_speed, gear = plant
+        lag_actuate(rec, fl[0], fb[0], grade, flat, n_sub, h, tau, e, pv, a, pflat, fl[9])
+        throttle, brake_now, w_now = fl[6], fl[7], fl[8]
         for k in range(n):
             throttle[k] = np.nan
             brake_now[k] = brake[k]
             w_now[k] = engine_speed[k]
             gear_now[k] = gear[k] + 1
+        fl[5, :] = fl[9]
 
     return edacc_driveline_step, edacc_lag_step
+
+
+@njit(cache=False)  # compiled into the group kernels
+def effective_fault(n, meas, checks_on, scal, chk, fault_eff):
+    """The inputs' lengths, Plausibility.apply (step 1) and the Fault flag the EDACC sees (step 2),
+    into fault_eff; returns fault_eff."""
+    check_lengths(n, meas)
+    v, gap, vl, v_set, v_limit, next_limit, next_dist, grade, flat, set_, fault_in, new_target = meas
+    dt, decay, d_drift, d_loss, n_sub = scal
+    rec, legal, s_gap, s_vl, s_v, s_drift, s_still, s_still_t, s_losses, s_limit, s_next, set_prev, latched, \
+        failed, out = chk
+    n_latched = 0
+    if checks_on:
+        n_latched = plausibility_step(rec, dt, d_drift, d_loss, legal, True, s_gap, s_vl, s_v, s_drift, s_still,
+                                      s_still_t, s_losses, s_limit, s_next, set_prev, latched, failed, v, gap, vl,
+                                      new_target, v_limit, next_limit, set_, out)
+    for k in range(fault_in.size):
+        fault_eff[k] = fault_in[k] or (n_latched > 0 and latched[k])
+    return fault_eff
+
+
+@njit(cache=False)  # compiled into the group kernels
+def control(meas, full_load, scal, ctl, fault, fl, fb, mode):
+    """EDACC.step (step 3): the Decision into mode, fl[0:5] (a_des v_ref d_des d_min d_max) and fb[0] (engaged)."""
+    v, gap, vl, v_set, v_limit, next_limit, next_dist, grade, flat, set_, fault_in, new_target = meas
+    dt, decay, d_drift, d_loss, n_sub = scal
+    rec, is_speed, src, dst, urgent, n_lits, lit_pred, lit_want, s_mode, time_in_mode, integral, v_ref_f, a_prev, \
+        flat_hold, gap_integral, prev_gap, ref_gap, vl_prev, a_lead = ctl
+    edacc_step(rec, dt, decay, is_speed, src, dst, urgent, n_lits, lit_pred, lit_want, s_mode, time_in_mode,
+               integral, v_ref_f, a_prev, flat_hold, gap_integral, prev_gap, ref_gap, vl_prev, a_lead, v, gap, vl,
+               v_set, v_limit, next_limit, next_dist, flat, set_, fault, full_load, mode, fl[0], fb[0], fl[1], fl[2],
+               fl[3], fl[4])
 
 
 edacc_driveline_step, edacc_lag_step = _kernels(source_salt(
