@@ -31,6 +31,7 @@ from .profiles import LeadProfile, Piecewise
 from .road import SpeedZone, ZoneLimits
 from .sensing import Labels, Others, Snapshot, measurements, sense
 from .sensors import FaultSpec, RadarParams, SensorSuite
+from .pages import small_pages
 from .stepgc import paused_gc
 from .timing import check_steps
 from .vehicle.params import VehicleParams, paper_car, preset
@@ -86,6 +87,7 @@ def _one(value, dtype=None) -> np.ndarray:
 
 
 @paused_gc  # the collector off over the step loop (cosim.stepgc)
+@small_pages  # no huge-page stalls in the log's arrays (cosim.pages)
 def simulate(run: StringRun) -> dict[str, np.ndarray]:
     """Run the harness; returns the log as a dict of equal-length column arrays."""
     check_steps(run.dt, run.dt_plant)

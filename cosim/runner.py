@@ -40,6 +40,7 @@ from typing import Callable, Sequence
 
 from . import __version__
 from .outdir import Output, OutputError, prepare, write_marker
+from .pages import small_pages
 from .prewarm import warm_parent
 from .procs import Finished, StopSignals, Task, run_tasks
 from .scenario.model import Scenario, lead_onset, resolved_toml
@@ -246,6 +247,7 @@ class Progress:
 # --------------------------------------------------------------------------------- a whole run
 
 
+@small_pages  # the parent's merge and summary too (cosim.pages; forked workers inherit the setting)
 def run_scenario(sc: Scenario, out_dir: Path, *, overwrite: bool = False, variants: Sequence[str] | None = None,
                  formats: Sequence[str] = ("parquet",), plot: bool = True, quiet: bool = False,
                  gui: bool = False, jobs: int | None = None) -> RunOutcome:

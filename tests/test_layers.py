@@ -33,7 +33,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("control", ("cosim.control",)),
     ("vehicle", ("cosim.vehicle",)),
     ("data", ("cosim.scenario", "cosim.results", "cosim.analysis", "cosim.profiles", "cosim.layout",
-              "cosim.road", "cosim.units", "cosim.resources", "cosim.timing", "cosim.refuse", "cosim.stepgc",
+              "cosim.road", "cosim.units", "cosim.resources", "cosim.timing", "cosim.refuse", "cosim.stepgc", "cosim.pages",
               "cosim._data", "cosim.kinds", "cosim.humans", "cosim.xmlattr",
               "cosim.control.params", "cosim.control.modes", "cosim.vehicle.params",
               "cosim.vehicle.engine", "cosim.sensors.faults", "cosim.sensors.radar", "cosim.takeover", "cosim.v2v",

@@ -1,0 +1,64 @@
+"""numpy's huge-page advice switched off over a run (the CLI's process, the harness, the bridge's step loop).
+
+On Linux, numpy asks the kernel to back every array of 4 MiB or more with transparent huge
+pages (``madvise(MADV_HUGEPAGE)``; numpy's ``NUMPY_MADVISE_HUGEPAGE``, on by default).  Where
+the kernel's THP defrag setting is ``madvise`` (this project's machines:
+/sys/kernel/mm/transparent_hugepage/defrag), a page fault in such an array may stop to compact
+memory first.  A run's log is tens to hundreds of MB of fresh arrays, and those stalls were
+most of the variance of the harness benchmark.  Measured on the project's 2-core VM
+(benchmarks/README.md, "Eighth session"; `bench_core.py --only harness`, N = 1000, 60 s, three
+runs each): with the advice, 1.95, 1.48 and 0.91 us per host-step at 0.74, 0.44 and 0.13 s of
+system time; without, 0.89, 0.97 and 0.88 us at 0.13-0.21 s.  Fig. 5's arrays are smaller than
+4 MiB, and its runs were unchanged.
+
+Inside the block the advice is off and afterwards it is as it was.  A user who sets
+NUMPY_MADVISE_HUGEPAGE chose: then nothing is changed.  Where numpy has no such switch (not
+Linux, or a numpy without it), nothing is done.
+"""
+
+from __future__ import annotations
+
+import os
+
+
+def _switch():
+    """numpy's ``_set_madvise_hugepage(enabled) -> previous``, or None where there is none."""
+    try:
+        from numpy._core import multiarray  # numpy 2
+    except ImportError:  # numpy 1.26
+        from numpy.core import multiarray
+    return getattr(multiarray, "_set_madvise_hugepage", None)
+
+
+class SmallPages:
+    """``with SmallPages(): ...``: numpy gives no huge-page advice inside the block (see the module doc)."""
+
+    def __init__(self) -> None:
+        self._before: bool | None = None
+
+    def __enter__(self) -> "SmallPages":
+        if "NUMPY_MADVISE_HUGEPAGE" not in os.environ:
+            switch = _switch()
+            if switch is not None:
+                self._before = bool(switch(False))
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._before is not None:
+            _switch()(self._before)
+            self._before = None
+
+
+def small_pages(fn):
+    """`fn` run inside a SmallPages block."""
+    import functools
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        with SmallPages():
+            return fn(*args, **kwargs)
+
+    return wrapper
+
+
+__all__ = ["SmallPages", "small_pages"]
