@@ -48,10 +48,11 @@ from .scenario.model import Scenario, lead_onset, resolved_toml
 PARTS = ".parts"  # in the run's work folder: one sub-folder per variant
 # What a worker imports; with fork the parent imports it once, before the workers start.  None of
 # them imports pandas, which neither the parent nor a worker needs.
-# pyarrow.compute (Array.cast imports it: the writer's string columns, the merge) and the result
-# modules each worker and then the parent import anyway: once, before the fork, instead of in each
-# worker (0.05-0.1 s each, in every worker's start-up).
-WORKER_MODULES = ("numpy", "pyarrow", "pyarrow.parquet", "pyarrow.compute", "cosim.results.writer",
+# The result modules each worker and then the parent import anyway: once, before the fork, instead
+# of in each worker (0.05-0.1 s each, in every worker's start-up).  Not pyarrow.compute (37 ms):
+# only an Array.cast imports it, and the writer builds its string columns and the merge reads its
+# parts without one (cosim.results.writer._gathered; benchmarks/README.md, "Eighth session").
+WORKER_MODULES = ("numpy", "pyarrow", "pyarrow.parquet", "cosim.results.writer",
                   "cosim.results.summary", "cosim.results.events", "cosim.results.comparison",
                   "cosim.results.string_summary", "cosim.analysis.string_stability", "cosim.sumo.bridge")
 

@@ -406,3 +406,87 @@ def test_writing_a_short_log_does_not_import_pandas(tmp_path):
                          env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])})
     assert out.stdout.strip() == "False"
     assert len(read_log(tmp_path)) == 5
+
+
+# ------------------------------------------- no pyarrow.compute (37 ms to import) on a run's path
+
+@settings(max_examples=60, deadline=None)
+@given(words=st.lists(st.text(max_size=6), min_size=1, max_size=8, unique=True),
+       picks=st.lists(st.integers(0, 7), max_size=40), small=st.booleans())
+def test_gathered_strings_equal_the_dictionary_cast(words, picks, small):
+    """writer._gathered builds dictionary[codes] from buffers; the cast it replaces is the reference
+    (and is what it falls back to above GATHER_BYTES)."""
+    before = writer.GATHER_BYTES
+    writer.GATHER_BYTES = 3 if small else before
+    try:
+        _check_gathered(words, picks)
+    finally:
+        writer.GATHER_BYTES = before
+
+
+def _check_gathered(words, picks):
+    import pyarrow as pa
+
+    dictionary = writer._string_array(words)
+    if dictionary is None:  # a lone surrogate: not a case for the gather
+        return
+    codes = np.array([p % len(words) for p in picks], dtype=np.int32)
+    got = writer._gathered(codes, dictionary)
+    want = pa.DictionaryArray.from_arrays(pa.array(codes, pa.int32()), dictionary).cast(pa.string())
+    assert got.type == pa.string() and got.equals(want)
+    assert got.to_pylist() == [words[c] for c in codes]
+
+
+def test_arrow_readers_without_casts_equal_the_cast_ones():
+    """arrow_numpy.numeric (int32), flags (bool, at any bit offset) and labels (a chunked dictionary
+    column whose chunks have different dictionaries and unused words) against pyarrow's own."""
+    import pyarrow as pa
+
+    from cosim.results import arrow_numpy
+
+    ints = pa.chunked_array([pa.array([3, -1, 7], pa.int32()), pa.array([2**31 - 1, 0], pa.int32())])
+    bools = pa.array([True, False, True, True, False, False, True, True, True, False, True], pa.bool_()).slice(3)
+    d1 = pa.DictionaryArray.from_arrays(pa.array([2, 0, 2], pa.int32()), pa.array(["x", "unused", "b"]))
+    d2 = pa.DictionaryArray.from_arrays(pa.array([0, 1, 0, 2], pa.int32()), pa.array(["c", "b", "x"]))
+    assert arrow_numpy.numeric(pa.table({"i": ints}), "i").tolist() == [3, -1, 7, 2**31 - 1, 0]
+    assert arrow_numpy.numeric(pa.table({"i": ints}), "i").dtype == np.int64
+    assert arrow_numpy.flags(pa.table({"f": pa.chunked_array([bools])}), "f").tolist() == bools.to_pylist()
+    codes, words = arrow_numpy.labels(pa.table({"s": pa.chunked_array([d1, d2])}), "s")
+    assert words == ["b", "x", "c"]  # first appearance, "unused" left out
+    assert [words[c] for c in codes] == ["b", "x", "b", "c", "b", "c", "x"]
+    plain = pa.table({"s": pa.array(["b", "x", "b", "c", "b", "c", "x"])})  # the encoded path agrees
+    assert arrow_numpy.labels(plain, "s")[1] == words and arrow_numpy.labels(plain, "s")[0].tolist() == codes.tolist()
+
+
+RUN_WATCHING_COMPUTE = """
+import os, sys
+marker = sys.argv[1]
+class Watch:  # inherited by the forked workers: any process that imports pyarrow.compute says so
+    def find_spec(self, name, path=None, target=None):
+        if name == "pyarrow.compute":
+            open(marker, "a").write(str(os.getpid()) + "\\n")
+        return None
+sys.meta_path.insert(0, Watch())
+from cosim.cli import main
+sys.exit(main(sys.argv[2:]))
+"""
+
+
+@pytest.mark.sumo
+def test_a_run_does_not_import_pyarrow_compute(tmp_path):
+    """A two-variant run of a three-host string (part logs, host warnings, string metrics, events,
+    the merge) never imports pyarrow.compute, in the parent or in a worker."""
+    import subprocess
+    import sys
+
+    toml = tmp_path / "s.toml"
+    toml.write_text('[scenario]\nname = "nocompute"\nnetwork = "motorway"\nduration = 3.0\n'
+                    '[hosts]\ncount = 3\nspeed_kmh = 60\nset_speed_kmh = 60\n[lead]\nspeed_kmh = 60\ngap = 30.0\n'
+                    '[variants.acc]\ncontroller = "acc"\n[variants.edacc]\ncontroller = "edacc"\n')
+    marker = tmp_path / "imported"
+    out = subprocess.run([sys.executable, "-c", RUN_WATCHING_COMPUTE, str(marker), "run", str(toml), "--no-plot",
+                          "--quiet", "--out", str(tmp_path / "out")], capture_output=True, text=True,
+                         env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])})
+    assert out.returncode == 0, out.stderr
+    assert (tmp_path / "out" / "log.parquet").is_file() and (tmp_path / "out" / "events.parquet").is_file()
+    assert not marker.exists(), f"pyarrow.compute imported by {marker.read_text().split()}"

@@ -20,6 +20,8 @@ def numeric(table, name: str) -> np.ndarray:
     arr = table.column(name).combine_chunks()
     if arr.null_count:  # the log has none (cosim.results.writer); a foreign file may
         arr = arr.fill_null(math.nan if pa.types.is_floating(arr.type) else -1)
+    if arr.type == pa.int32():  # the log's integers (lane, gear, string_pos): widened in numpy
+        return np.frombuffer(arr.buffers()[1], dtype=np.int32, count=len(arr), offset=arr.offset * 4).astype(np.int64)
     want = pa.int64() if pa.types.is_integer(arr.type) else pa.float64()
     if arr.type != want:
         arr = arr.cast(want)
@@ -34,15 +36,41 @@ def flags(table, name: str) -> np.ndarray:
     arr = table.column(name).combine_chunks()
     if arr.null_count:
         arr = arr.fill_null(False)
+    if arr.type == pa.bool_():  # bit-packed, least significant bit first: unpacked in numpy
+        n, off = len(arr), arr.offset
+        bits = np.frombuffer(arr.buffers()[1], dtype=np.uint8) if n else np.zeros(0, np.uint8)
+        return np.unpackbits(bits, bitorder="little")[off:off + n].astype(bool)
     arr = arr.cast(pa.int8())
     return np.frombuffer(arr.buffers()[1], dtype=np.int8, count=len(arr), offset=arr.offset).astype(bool)
 
 
 def labels(table, name: str) -> tuple[np.ndarray, list[str]]:
-    """(codes, words) of a string column: int codes into the list of its distinct values."""
-    enc = table.column(name).combine_chunks().dictionary_encode()
-    codes = np.frombuffer(enc.indices.buffers()[1], dtype=np.int32, count=len(enc), offset=enc.indices.offset * 4)
-    return codes, [str(w) for w in enc.dictionary.to_pylist()]
+    """(codes, words) of a string column: int codes into the list of its distinct values, in the
+    order of their first appearance.
+
+    A column read as a dictionary (``pq.ParquetFile(..., read_dictionary=[name])``: the parquet
+    reader builds it while decoding) gives its codes as they are, chunk by chunk; any other is
+    dictionary-encoded first (which imports pyarrow.compute, 37 ms)."""
+    import pyarrow as pa
+
+    col = table.column(name)
+    chunks = col.chunks if pa.types.is_dictionary(col.type) else [col.combine_chunks().dictionary_encode()]
+    at: dict[str, int] = {}  # word -> code, in the order of first appearance
+    parts = []
+    for arr in chunks:
+        if not len(arr):
+            continue
+        codes = np.frombuffer(arr.indices.buffers()[1], dtype=np.int32, count=len(arr), offset=arr.indices.offset * 4)
+        words = [str(w) for w in arr.dictionary.to_pylist()]
+        first = np.full(len(words), len(codes), dtype=np.int64)  # each word's first row in this chunk
+        np.minimum.at(first, codes, np.arange(len(codes)))  # (ufunc.at: every repeated index counts)
+        for i in np.argsort(first, kind="stable"):  # new words by their first row; unused ones left out
+            if first[i] < len(codes):
+                at.setdefault(words[i], len(at))
+        remap = np.array([at.get(w, -1) for w in words], dtype=np.int32)
+        parts.append(remap[codes])
+    codes = np.concatenate(parts) if parts else np.zeros(0, np.int32)
+    return codes, list(at)
 
 
 def strings(table, name: str) -> np.ndarray:

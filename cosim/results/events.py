@@ -328,7 +328,9 @@ def merge_events(parts: Sequence[Path], out_dir: Path, *, complete: bool) -> Pat
     for p in parts:  # ParquetFile.read, not pq.read_table, which imports pandas
         if Path(p).is_file():
             with pq.ParquetFile(p) as pf:
-                tables.append(pf.read().cast(schema()))
+                t = pf.read()
+                # (a cast imports pyarrow.compute, 37 ms: only when the part's types differ)
+                tables.append(t if t.schema == schema() else t.cast(schema()))
     table = pa.concat_tables(tables) if tables else schema().empty_table()
     return write_events(table, out_dir, complete=complete)
 

@@ -106,7 +106,8 @@ def read_host_rows(part: Path) -> dict[str, np.ndarray]:
     part = Path(part)
     if not part.is_file():
         return {}
-    f = pq.ParquetFile(part)
+    # the string columns read as dictionaries (no dictionary_encode, which imports pyarrow.compute)
+    f = pq.ParquetFile(part, read_dictionary=["vehicle", "role", "state"])
     cols = [c for c in ("vehicle", "role", "t", "state", "fault") if c in f.schema_arrow.names]
     tab = f.read(columns=cols)
     read = {"t": numeric, "fault": flags}

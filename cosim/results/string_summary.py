@@ -58,7 +58,8 @@ def _read(path: Path):
 
     from ..analysis.string_stability import StringArrays
 
-    pf = pq.ParquetFile(path)
+    # the string columns read as dictionaries (no dictionary_encode, which imports pyarrow.compute)
+    pf = pq.ParquetFile(path, read_dictionary=["variant", "vehicle", "role", "leader"])
     have = set(pf.schema_arrow.names)
     tb = pf.read(columns=[c for c in COLUMNS if c in have])
     if tb.num_rows == 0:

@@ -173,9 +173,40 @@ def _from_numpy(kind: str, a: np.ndarray) -> pa.Array | None:
             return None  # a lone surrogate: the general path says so
         index = {x: i for i, x in enumerate(distinct)}
         codes = np.fromiter(map(index.__getitem__, values), dtype=np.int32, count=n)
-        indices = pa.Array.from_buffers(pa.int32(), n, [None, pa.py_buffer(codes)])
-        return pa.DictionaryArray.from_arrays(indices, dictionary).cast(pa.string())
+        return _gathered(codes, dictionary)
     return None
+
+
+GATHER_BYTES = 1 << 21  # bytes: a string column up to this size is gathered in numpy (_gathered; 16 bytes of index each)
+
+
+def _gathered(codes: np.ndarray, dictionary: pa.Array) -> pa.Array:
+    """The string array ``dictionary[codes]`` (codes int32, all in range), built from buffers.
+
+    What ``DictionaryArray.from_arrays(codes, dictionary).cast(pa.string())`` gives, without the
+    cast: any Array.cast imports pyarrow.compute (37 ms in the parent or in every worker;
+    benchmarks/README.md, "Eighth session"), and a run that writes only Labels and small batches
+    needs nothing else of it.  The bytes are gathered in numpy with one index per byte, so a
+    column of more than GATHER_BYTES bytes (beyond a few chunks of cosim.logrows) is cast as
+    before."""
+    n = codes.size
+    offsets_w = np.frombuffer(dictionary.buffers()[1], dtype=np.int32, count=len(dictionary) + 1,
+                              offset=dictionary.offset * 4)
+    data_buffer = dictionary.buffers()[2]
+    blob = np.frombuffer(data_buffer, dtype=np.uint8) if data_buffer is not None else np.zeros(0, np.uint8)
+    starts = offsets_w[:-1].astype(np.int64)
+    lengths = (offsets_w[1:] - offsets_w[:-1]).astype(np.int64)
+    row_len = lengths[codes]
+    offsets = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(row_len, out=offsets[1:])
+    total = int(offsets[-1])
+    if total > GATHER_BYTES:
+        indices = pa.Array.from_buffers(pa.int32(), n, [None, pa.py_buffer(np.ascontiguousarray(codes, np.int32))])
+        return pa.DictionaryArray.from_arrays(indices, dictionary).cast(pa.string())
+    # byte j of the output, in row i, is byte starts[codes[i]] + (j - offsets[i]) of the words
+    index = np.arange(total, dtype=np.int64) + np.repeat(starts[codes] - offsets[:-1], row_len)
+    data = blob[index]
+    return pa.Array.from_buffers(pa.string(), n, [None, pa.py_buffer(offsets.astype(np.int32)), pa.py_buffer(data)])
 
 
 def _string_array(words: Sequence[str]) -> pa.Array | None:
@@ -202,8 +233,7 @@ def _from_labels(name: str, kind: str, codes: np.ndarray, words: Sequence[str]) 
     dictionary = _string_array(words)
     if dictionary is None:
         return _to_arrow(name, kind, np.array(list(words), dtype=object)[codes])
-    indices = pa.Array.from_buffers(pa.int32(), n, [None, pa.py_buffer(codes)])
-    return pa.DictionaryArray.from_arrays(indices, dictionary).cast(pa.string())
+    return _gathered(codes, dictionary)
 
 
 def _to_arrow(name: str, kind: str, values: Any) -> pa.Array:
