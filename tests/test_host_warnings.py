@@ -102,3 +102,20 @@ def test_a_run_names_a_fault_at_t0_and_the_fault_injection_run_stays_clean(tmp_p
     ws = json.loads((tmp_path / "o" / "summary.json").read_text())["variants"]["edacc"]["warnings"]["list"]
     faults = [w for w in ws if "raised Fault" in w["message"]]
     assert {w["vehicle"] for w in faults} == {"host0", "host1"} and min(w["t"] for w in faults) <= 0.2, ws
+
+
+def test_host_rows_of_a_part_without_some_columns(tmp_path):
+    """read_host_rows reads the columns a part has (its string columns as dictionaries) and
+    skips the others: a part log without `state` (written by another tool) still gives its rows."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from cosim.results.host_warnings import read_host_rows
+
+    p = tmp_path / "log.parquet"
+    pq.write_table(pa.table({"vehicle": ["h0", "lead", "h0"], "role": ["host", "lead", "host"],
+                             "t": [0.0, 0.0, 0.1], "fault": [False, False, True]}), p)
+    rows = read_host_rows(p)
+    assert sorted(rows) == ["fault", "t", "vehicle"]
+    assert rows["vehicle"].tolist() == ["h0", "h0"] and rows["t"].tolist() == [0.0, 0.1]
+    assert rows["fault"].tolist() == [False, True]

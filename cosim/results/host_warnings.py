@@ -106,9 +106,11 @@ def read_host_rows(part: Path) -> dict[str, np.ndarray]:
     part = Path(part)
     if not part.is_file():
         return {}
-    # the string columns read as dictionaries (no dictionary_encode, which imports pyarrow.compute)
-    f = pq.ParquetFile(part, read_dictionary=["vehicle", "role", "state"])
-    cols = [c for c in ("vehicle", "role", "t", "state", "fault") if c in f.schema_arrow.names]
+    # the string columns read as dictionaries (no dictionary_encode, which imports pyarrow.compute);
+    # read_dictionary names only columns the file has (it refuses others)
+    names = set(pq.read_schema(part).names)
+    f = pq.ParquetFile(part, read_dictionary=[c for c in ("vehicle", "role", "state") if c in names])
+    cols = [c for c in ("vehicle", "role", "t", "state", "fault") if c in names]
     tab = f.read(columns=cols)
     read = {"t": numeric, "fault": flags}
     out = {c: read.get(c, strings)(tab, c) for c in cols}

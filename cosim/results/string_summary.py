@@ -58,9 +58,10 @@ def _read(path: Path):
 
     from ..analysis.string_stability import StringArrays
 
-    # the string columns read as dictionaries (no dictionary_encode, which imports pyarrow.compute)
-    pf = pq.ParquetFile(path, read_dictionary=["variant", "vehicle", "role", "leader"])
-    have = set(pf.schema_arrow.names)
+    # the string columns read as dictionaries (no dictionary_encode, which imports pyarrow.compute);
+    # read_dictionary names only columns the file has (it refuses others)
+    have = set(pq.read_schema(path).names)
+    pf = pq.ParquetFile(path, read_dictionary=[c for c in ("variant", "vehicle", "role", "leader") if c in have])
     tb = pf.read(columns=[c for c in COLUMNS if c in have])
     if tb.num_rows == 0:
         return None
