@@ -177,7 +177,7 @@ def bench_n1(clock: str = "wall") -> list[tuple]:
 
     from cosim.runner import WORKER_MODULES
 
-    for m in WORKER_MODULES:  # what a worker has imported before it starts (pyarrow.compute: the writer's casts)
+    for m in WORKER_MODULES:  # what a worker has imported before it starts
         importlib.import_module(m)
     sc = load(ROOT / "scenarios" / "paper_fig5.toml")
     # the kernels loaded first (before the timers go in), as `cosim run` does in its parent before

@@ -1,4 +1,4 @@
-"""numpy's huge-page advice switched off over a run (the CLI's process, the harness, the bridge's step loop).
+"""numpy's huge-page advice switched off over a run (the harness, a variant's worker, run_scenario's parent).
 
 On Linux, numpy asks the kernel to back every array of 4 MiB or more with transparent huge
 pages (``madvise(MADV_HUGEPAGE)``; numpy's ``NUMPY_MADVISE_HUGEPAGE``, on by default).  Where
@@ -11,7 +11,8 @@ runs each): with the advice, 1.95, 1.48 and 0.91 us per host-step at 0.74, 0.44 
 system time; without, 0.89, 0.97 and 0.88 us at 0.13-0.21 s.  Fig. 5's arrays are smaller than
 4 MiB, and its runs were unchanged.
 
-Inside the block the advice is off and afterwards it is as it was.  A user who sets
+Inside the block the advice is off and afterwards it is as it was.  The setting is the
+process's: blocks that overlap in two threads may restore it early (which costs speed only).  A user who sets
 NUMPY_MADVISE_HUGEPAGE chose: then nothing is changed.  Where numpy has no such switch (not
 Linux, or a numpy without it), nothing is done.
 """
@@ -25,7 +26,7 @@ def _switch():
     """numpy's ``_set_madvise_hugepage(enabled) -> previous``, or None where there is none."""
     try:
         from numpy._core import multiarray  # numpy 2
-    except ImportError:  # numpy 1.26
+    except ImportError:  # an older numpy
         from numpy.core import multiarray
     return getattr(multiarray, "_set_madvise_hugepage", None)
 

@@ -49,7 +49,7 @@ PARTS = ".parts"  # in the run's work folder: one sub-folder per variant
 # What a worker imports; with fork the parent imports it once, before the workers start.  None of
 # them imports pandas, which neither the parent nor a worker needs.
 # The result modules each worker and then the parent import anyway: once, before the fork, instead
-# of in each worker (0.05-0.1 s each, in every worker's start-up).  Not pyarrow.compute (37 ms):
+# of in each worker (0.05-0.1 s each, in every worker's start-up).  Not pyarrow.compute (about 40 ms):
 # only an Array.cast imports it, and the writer builds its string columns and the merge reads its
 # parts without one (cosim.results.writer._gathered; benchmarks/README.md, "Eighth session").
 WORKER_MODULES = ("numpy", "pyarrow", "pyarrow.parquet", "cosim.results.writer",
@@ -108,6 +108,7 @@ class _Tee:
             s.add(columns)
 
 
+@small_pages  # the part log's read-backs (host warnings, string metrics) make arrays of 4 MiB and more (cosim.pages)
 def run_variant_to_parquet(sc: Scenario, variant: str, part_dir: str, gui: bool = False, *,
                            progress: Callable[[int, int], None] | None = None) -> dict:
     """Run one variant in this process and stream its log to ``part_dir/log.parquet``.

@@ -15,10 +15,10 @@ pytestmark = pytest.mark.skipif(switch is None, reason="this numpy has no huge-p
 
 
 def advice() -> bool:
-    """numpy's setting now (the switch returns the previous value: set it back at once)."""
-    v = switch(False)
-    switch(v)
-    return bool(v)
+    """numpy's setting now."""
+    from numpy._core import multiarray
+
+    return bool(multiarray._get_madvise_hugepage())
 
 
 @pytest.fixture
@@ -64,17 +64,42 @@ def test_the_harness_steps_without_it(advice_on, monkeypatch):
     assert advice() is True
 
 
+TOML = ('[scenario]\nname = "p"\nnetwork = "motorway"\nduration = 2.0\n[hosts]\ncount = 1\nspeed_kmh = 60\n'
+        'set_speed_kmh = 60\n[lead]\nspeed_kmh = 60\ngap = 40.0\n[variants.v]\ncontroller = "edacc"\n')
+
+
 @pytest.mark.sumo
-def test_the_bridge_steps_without_it(advice_on, monkeypatch, tmp_path: Path):
+def test_a_variant_steps_without_it(advice_on, monkeypatch, tmp_path: Path):
+    """run_variant_to_parquet (a worker's variant: its steps and its part log's read-backs)."""
     from cosim.runner import run_variant_to_parquet
     from cosim.scenario.model import load
 
     f = tmp_path / "s.toml"
-    f.write_text('[scenario]\nname = "p"\nnetwork = "motorway"\nduration = 2.0\n[hosts]\ncount = 1\nspeed_kmh = 60\nset_speed_kmh = 60\n'
-                 '[lead]\nspeed_kmh = 60\ngap = 40.0\n[variants.v]\ncontroller = "edacc"\n')
+    f.write_text(TOML)
     sc = load(f)
     res: dict = {}
     seen = _seen_during_steps(monkeypatch, lambda: res.update(run_variant_to_parquet(sc, "v", str(tmp_path / "part"))))
     assert not res["error"], res["error"]
+    assert seen == {False}
+    assert advice() is True
+
+
+@pytest.mark.sumo
+def test_the_parent_merges_without_it(advice_on, monkeypatch, tmp_path: Path):
+    """run_scenario: the parent's merge and summary (and the forked workers inherit the setting)."""
+    from cosim import runner
+    from cosim.scenario.model import load
+
+    f = tmp_path / "s.toml"
+    f.write_text(TOML)
+    seen: set[bool] = set()
+    write = runner._write_results
+
+    def spy(*a, **k):
+        seen.add(advice())
+        return write(*a, **k)
+
+    monkeypatch.setattr(runner, "_write_results", spy)
+    runner.run_scenario(load(f), tmp_path / "out", plot=False, quiet=True)
     assert seen == {False}
     assert advice() is True

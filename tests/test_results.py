@@ -408,7 +408,7 @@ def test_writing_a_short_log_does_not_import_pandas(tmp_path):
     assert len(read_log(tmp_path)) == 5
 
 
-# ------------------------------------------- no pyarrow.compute (37 ms to import) on a run's path
+# ------------------------------------------- no pyarrow.compute (about 40 ms to import) on a run's path
 
 @settings(max_examples=60, deadline=None)
 @given(words=st.lists(st.text(max_size=6), min_size=1, max_size=8, unique=True),
@@ -438,8 +438,9 @@ def _check_gathered(words, picks):
 
 
 def test_arrow_readers_without_casts_equal_the_cast_ones():
-    """arrow_numpy.numeric (int32), flags (bool, at any bit offset) and labels (a chunked dictionary
-    column whose chunks have different dictionaries and unused words) against pyarrow's own."""
+    """arrow_numpy.numeric (int32), flags (bool, a sliced column: combine_chunks copies it, so the
+    readers' offset arithmetic is a guard for a pyarrow that would not) and labels (a chunked
+    dictionary column whose chunks have different dictionaries and unused words) against pyarrow's own."""
     import pyarrow as pa
 
     from cosim.results import arrow_numpy

@@ -83,7 +83,7 @@ class FusedEDACC:
             rec, nt = ch._rec_no_ids, ch._no_ids
         else:
             rec = ch._rec
-        # every array once (numba unboxes each argument it is given, about 0.1 us apiece): the kernel
+        # every array once (numba unboxes each argument it is given, about 75 ns apiece): the kernel
         # hands the same objects to the three kernels (cosim/control/group_kernel.py)
         meas = (m.v, m.gap, m.v_leader, m.v_set, m.v_limit, m.next_limit, m.next_limit_dist, m.grade, m.flat, m.set,
                 m.fault, nt)

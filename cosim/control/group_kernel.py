@@ -15,7 +15,7 @@ here call the same three kernels, unchanged and in the same order, from one comp
 
 Each array comes in once, in one of a few tuples by owner (the Measurements, the checks', the
 controller's and the plant's state, the outputs' blocks), and the kernel hands the same object
-to every law that reads or writes it: numba unboxes every array it is passed, about 0.1 us each,
+to every law that reads or writes it: numba unboxes every array it is passed, about 75 ns each,
 and passing each law its own argument tuple (107 arrays and numbers, the Measurements three
 times over) cost more than the arithmetic at N = 1 (benchmarks/README.md, "Eighth session").
 The laws are composed here, never rewritten.  The inputs' lengths are checked once per call in

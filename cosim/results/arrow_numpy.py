@@ -49,8 +49,9 @@ def labels(table, name: str) -> tuple[np.ndarray, list[str]]:
     order of their first appearance.
 
     A column read as a dictionary (``pq.ParquetFile(..., read_dictionary=[name])``: the parquet
-    reader builds it while decoding) gives its codes as they are, chunk by chunk; any other is
-    dictionary-encoded first (which imports pyarrow.compute, 37 ms)."""
+    reader builds it while decoding) gives its codes as they are, chunk by chunk (a column without
+    nulls: cosim's logs have none; `strings` reads one with nulls apart); any other is
+    dictionary-encoded first (which imports pyarrow.compute, about 40 ms)."""
     import pyarrow as pa
 
     col = table.column(name)

@@ -329,7 +329,7 @@ def merge_events(parts: Sequence[Path], out_dir: Path, *, complete: bool) -> Pat
         if Path(p).is_file():
             with pq.ParquetFile(p) as pf:
                 t = pf.read()
-                # (a cast imports pyarrow.compute, 37 ms: only when the part's types differ)
+                # (a cast imports pyarrow.compute, about 40 ms: only when the part's types differ)
                 tables.append(t if t.schema == schema() else t.cast(schema()))
     table = pa.concat_tables(tables) if tables else schema().empty_table()
     return write_events(table, out_dir, complete=complete)

@@ -177,18 +177,18 @@ def _from_numpy(kind: str, a: np.ndarray) -> pa.Array | None:
     return None
 
 
-GATHER_BYTES = 1 << 21  # bytes: a string column up to this size is gathered in numpy (_gathered; 16 bytes of index each)
+GATHER_BYTES = 1 << 21  # bytes: a string column up to this size is gathered in numpy (_gathered: 16 bytes of index per byte)
 
 
 def _gathered(codes: np.ndarray, dictionary: pa.Array) -> pa.Array:
     """The string array ``dictionary[codes]`` (codes int32, all in range), built from buffers.
 
     What ``DictionaryArray.from_arrays(codes, dictionary).cast(pa.string())`` gives, without the
-    cast: any Array.cast imports pyarrow.compute (37 ms in the parent or in every worker;
+    cast: any Array.cast imports pyarrow.compute (about 40 ms, in the parent or in every worker;
     benchmarks/README.md, "Eighth session"), and a run that writes only Labels and small batches
-    needs nothing else of it.  The bytes are gathered in numpy with one index per byte, so a
-    column of more than GATHER_BYTES bytes (beyond a few chunks of cosim.logrows) is cast as
-    before."""
+    needs nothing else of it.  The bytes are gathered in numpy with one int64 index per byte, so a
+    column of more than GATHER_BYTES bytes is cast as before (a chunk of cosim.logrows, 65,536 rows,
+    whose words average more than 32 bytes)."""
     n = codes.size
     offsets_w = np.frombuffer(dictionary.buffers()[1], dtype=np.int32, count=len(dictionary) + 1,
                               offset=dictionary.offset * 4)
@@ -204,7 +204,8 @@ def _gathered(codes: np.ndarray, dictionary: pa.Array) -> pa.Array:
         indices = pa.Array.from_buffers(pa.int32(), n, [None, pa.py_buffer(np.ascontiguousarray(codes, np.int32))])
         return pa.DictionaryArray.from_arrays(indices, dictionary).cast(pa.string())
     # byte j of the output, in row i, is byte starts[codes[i]] + (j - offsets[i]) of the words
-    index = np.arange(total, dtype=np.int64) + np.repeat(starts[codes] - offsets[:-1], row_len)
+    index = np.repeat(starts[codes] - offsets[:-1], row_len)
+    index += np.arange(total, dtype=np.int64)
     data = blob[index]
     return pa.Array.from_buffers(pa.string(), n, [None, pa.py_buffer(offsets.astype(np.int32)), pa.py_buffer(data)])
 
@@ -223,7 +224,8 @@ def _string_array(words: Sequence[str]) -> pa.Array | None:
 
 def _from_labels(name: str, kind: str, codes: np.ndarray, words: Sequence[str]) -> pa.Array:
     """A string column held as int codes into `words` (cosim.sensing.Labels, what cosim.logrows
-    hands over): an arrow dictionary array cast to string, so no Python object is made per row."""
+    hands over): an arrow string array gathered from the words (_gathered), so no Python object is
+    made per row."""
     if kind != layout.STR:
         raise ValueError(f"column {name!r}: labels given for a {kind} column")
     codes = np.ascontiguousarray(codes, dtype=np.int32)

@@ -42,7 +42,6 @@ from ..road.networks import NetworkInfo, network
 from ..scenario.model import Scenario, Variant
 from ..sensing import measurements, sense
 from ..sensors import SensorSuite
-from ..pages import SmallPages
 from ..stepgc import StepGC
 from ..takeover import Takeover
 from ..vehicle.params import preset
@@ -450,7 +449,6 @@ class CoSimulation:
         lead_v = self.lead_v.tolist() if sc.lead else None  # m/s, the lead's speed per step
         sumo_step = calls.step  # simulationStep (without libsumo's step-listener loop: cosim adds none)
         pause = StepGC().__enter__()  # the collector looks at young objects only, every few steps (cosim.stepgc)
-        pages = SmallPages().__enter__()  # no huge-page stalls in the log's chunks (cosim.pages)
         try:
             for k in range(self.n_steps + 1):
                 pause.tick(k)
@@ -556,10 +554,7 @@ class CoSimulation:
             res.complete = False
         finally:
             pause.__exit__()
-            try:
-                log.close()
-            finally:
-                pages.__exit__()
+            log.close()
         if progress is not None:
             progress(self.n_steps if res.complete else res.steps, self.n_steps)
         return res
