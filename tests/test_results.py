@@ -414,14 +414,16 @@ def test_writing_a_short_log_does_not_import_pandas(tmp_path):
 @given(words=st.lists(st.text(max_size=6), min_size=1, max_size=8, unique=True),
        picks=st.lists(st.integers(0, 7), max_size=40), small=st.booleans())
 def test_gathered_strings_equal_the_dictionary_cast(words, picks, small):
-    """writer._gathered builds dictionary[codes] from buffers; the cast it replaces is the reference
-    (and is what it falls back to above GATHER_BYTES)."""
-    before = writer.GATHER_BYTES
-    writer.GATHER_BYTES = 3 if small else before
+    """writer._gathered builds dictionary[codes] from buffers where pyarrow.compute is not loaded;
+    the cast it saves is the reference (and is what it falls back to above GATHER_BYTES)."""
+    before = writer.GATHER_BYTES, writer.GATHER_ROWS, writer._compute_loaded
+    if small:  # the limits, past which it casts
+        writer.GATHER_BYTES, writer.GATHER_ROWS = (3, before[1]) if len(picks) % 2 else (before[0], 2)
+    writer._compute_loaded = lambda: False  # (this process has imported it: pa.array does)
     try:
         _check_gathered(words, picks)
     finally:
-        writer.GATHER_BYTES = before
+        writer.GATHER_BYTES, writer.GATHER_ROWS, writer._compute_loaded = before
 
 
 def _check_gathered(words, picks):

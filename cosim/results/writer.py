@@ -177,19 +177,28 @@ def _from_numpy(kind: str, a: np.ndarray) -> pa.Array | None:
     return None
 
 
-GATHER_BYTES = 1 << 21  # bytes: a string column up to this size is gathered in numpy (_gathered: 16 bytes of index per byte)
+GATHER_ROWS = 40_000  # a string column of at most this many rows is gathered in numpy (_gathered) ...
+GATHER_BYTES = 1 << 21  # ... and of at most this many bytes (16 bytes of index per byte)
+
+
+def _compute_loaded() -> bool:
+    return "pyarrow.compute" in sys.modules
 
 
 def _gathered(codes: np.ndarray, dictionary: pa.Array) -> pa.Array:
-    """The string array ``dictionary[codes]`` (codes int32, all in range), built from buffers.
+    """The string array ``dictionary[codes]`` (codes int32, all in range).
 
-    What ``DictionaryArray.from_arrays(codes, dictionary).cast(pa.string())`` gives, without the
-    cast: any Array.cast imports pyarrow.compute (about 40 ms, in the parent or in every worker;
-    benchmarks/README.md, "Eighth session"), and a run that writes only Labels and small batches
-    needs nothing else of it.  The bytes are gathered in numpy with one int64 index per byte, so a
-    column of more than GATHER_BYTES bytes is cast as before (a chunk of cosim.logrows, 65,536 rows,
-    whose words average more than 32 bytes)."""
+    ``DictionaryArray.from_arrays(codes, dictionary).cast(pa.string())``, except in a process
+    that has not imported pyarrow.compute, for a short column: any Array.cast imports it (about
+    40 ms, in the parent or in every worker; benchmarks/README.md, "Eighth session"), and a short
+    run's log needs nothing else of it.  There the bytes are gathered in numpy, one int64 index
+    per byte: about 66 ns more per row than the cast (4.9 against 0.5 ms for 65,536 rows of
+    1,000 words), so a column of more than GATHER_ROWS rows or GATHER_BYTES bytes (a long run's
+    65,536-row chunks, where 40 ms are paid back within the first chunk) is cast, and from then
+    on every column.  Both give the same array (tests/test_results.py)."""
     n = codes.size
+    if n > GATHER_ROWS or _compute_loaded():
+        return _cast_dictionary(codes, dictionary)
     offsets_w = np.frombuffer(dictionary.buffers()[1], dtype=np.int32, count=len(dictionary) + 1,
                               offset=dictionary.offset * 4)
     data_buffer = dictionary.buffers()[2]
@@ -201,13 +210,17 @@ def _gathered(codes: np.ndarray, dictionary: pa.Array) -> pa.Array:
     np.cumsum(row_len, out=offsets[1:])
     total = int(offsets[-1])
     if total > GATHER_BYTES:
-        indices = pa.Array.from_buffers(pa.int32(), n, [None, pa.py_buffer(np.ascontiguousarray(codes, np.int32))])
-        return pa.DictionaryArray.from_arrays(indices, dictionary).cast(pa.string())
+        return _cast_dictionary(codes, dictionary)
     # byte j of the output, in row i, is byte starts[codes[i]] + (j - offsets[i]) of the words
     index = np.repeat(starts[codes] - offsets[:-1], row_len)
     index += np.arange(total, dtype=np.int64)
     data = blob[index]
     return pa.Array.from_buffers(pa.string(), n, [None, pa.py_buffer(offsets.astype(np.int32)), pa.py_buffer(data)])
+
+
+def _cast_dictionary(codes: np.ndarray, dictionary: pa.Array) -> pa.Array:
+    indices = pa.Array.from_buffers(pa.int32(), codes.size, [None, pa.py_buffer(np.ascontiguousarray(codes, np.int32))])
+    return pa.DictionaryArray.from_arrays(indices, dictionary).cast(pa.string())
 
 
 def _string_array(words: Sequence[str]) -> pa.Array | None:
