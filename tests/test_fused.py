@@ -135,6 +135,10 @@ def test_one_step_fused_equals_unfused(plant, warm, seed, steps, dt):
         assert_same(name, getattr(ca, name), getattr(cb, name))
     assert_same("latched", ca.checks.latched, cb.checks.latched)
     assert_same("failed", ca.checks.failed, cb.checks.failed)
+    # the checks' own state too: the fused kernel gets each array by position, and two state arrays
+    # of one dtype passed in each other's place give the same outputs until the paths are mixed
+    for name in ("_gap", "_vl", "_v", "_drift", "_still", "_still_t", "_losses", "_limit", "_next", "_set_prev"):
+        assert_same("checks." + name, getattr(ca.checks, name), getattr(cb.checks, name))
     for name in ("v", "brake", "gear", "engine_speed", "engine_torque", "flat"):
         assert_same(name, getattr(a.plant.model, name), getattr(b.plant.model, name))
 
