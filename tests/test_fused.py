@@ -114,9 +114,12 @@ def measurements(draw, n: int):
 
 @PROPS
 @given(plant=st.sampled_from(["driveline", "lag"]), warm=st.integers(0, 30), seed=st.integers(0, 1000),
-       steps=st.lists(measurements(3), min_size=1, max_size=4), dt=st.sampled_from([0.1, 0.05]))
-def test_one_step_fused_equals_unfused(plant, warm, seed, steps, dt):
-    g = _group(plant, ControllerParams(check_limit_jump=2.0, check_stuck_time=1.0), 3, seed)
+       steps=st.lists(measurements(3), min_size=1, max_size=4), dt=st.sampled_from([0.1, 0.05]),
+       pid=st.booleans())
+def test_one_step_fused_equals_unfused(plant, warm, seed, steps, dt, pid):
+    # the PID trail law too: its gap integral is state that the Rajamani law never writes
+    trail = dict(trail_law="pid", pid_ki=0.05) if pid else {}
+    g = _group(plant, ControllerParams(check_limit_jump=2.0, check_stuck_time=1.0, **trail), 3, seed)
     m0 = Measurements.free_road(3, g.v, 25.0, gap=np.full(3, 30.0), v_leader=g.v.copy(), new_target=np.zeros(3, bool))
     for _ in range(warm):  # a state off the initial one
         m0.v = g.v.copy()
