@@ -120,19 +120,27 @@ def test_one_step_fused_equals_unfused(plant, warm, seed, steps, dt, pid):
     # the PID trail law too: its gap integral is state that the Rajamani law never writes
     trail = dict(trail_law="pid", pid_ki=0.05) if pid else {}
     g = _group(plant, ControllerParams(check_limit_jump=2.0, check_stuck_time=1.0, **trail), 3, seed)
-    m0 = Measurements.free_road(3, g.v, 25.0, gap=np.full(3, 30.0), v_leader=g.v.copy(), new_target=np.zeros(3, bool))
-    for _ in range(warm):  # a state off the initial one
-        m0.v = g.v.copy()
-        g.step(m0, 0.1)
     a, b = copy.deepcopy(g), copy.deepcopy(g)
     b._fused = None
     assert a._fused is not None
+    # a state off the initial one, on both paths: the same radar reading every step, so that the
+    # stuck check's state grows (random readings never repeat, and reset it every step)
+    m0 = Measurements.free_road(3, g.v, 25.0, gap=np.full(3, 30.0), v_leader=g.v.copy(), new_target=np.zeros(3, bool))
+    for _ in range(warm):
+        for x in (a, b):
+            m0.v = x.v.copy()
+            x.step(copy.deepcopy(m0), 0.1)
+    _same_state(a, b)
     for m in steps:
         sa, sb = a.step(copy.deepcopy(m), dt), b.step(copy.deepcopy(m), dt)
         for name in ("mode", "a_des", "engaged", "v_ref", "d_des", "d_min", "d_max", "fault"):
             assert_same(name, getattr(sa.decision, name), getattr(sb.decision, name))
         for name in ("throttle", "brake_torque", "engine_speed", "gear", "v_next"):
             assert_same(name, getattr(sa.actuation, name), getattr(sb.actuation, name))
+    _same_state(a, b)
+
+
+def _same_state(a: HostGroup, b: HostGroup) -> None:
     ca, cb = a.controller, b.controller
     for name in ("integral", "v_ref_f", "a_prev", "flat_hold", "gap_integral", "prev_gap", "ref_gap", "vl_prev", "a_lead"):
         assert_same(name, getattr(ca, name), getattr(cb, name))
@@ -144,7 +152,6 @@ def test_one_step_fused_equals_unfused(plant, warm, seed, steps, dt, pid):
         assert_same("checks." + name, getattr(ca.checks, name), getattr(cb.checks, name))
     for name in ("v", "brake", "gear", "engine_speed", "engine_torque", "flat"):
         assert_same(name, getattr(a.plant.model, name), getattr(b.plant.model, name))
-
 
 def test_which_groups_fuse():
     v0 = np.full(2, 10.0)
