@@ -87,7 +87,7 @@ def _one(value, dtype=None) -> np.ndarray:
 
 
 @paused_gc  # the collector off over the step loop (cosim.stepgc)
-@small_pages  # no huge-page stalls in the log's arrays (cosim.pages)
+@small_pages()  # no huge-page stalls in the log's arrays (cosim.pages)
 def simulate(run: StringRun) -> dict[str, np.ndarray]:
     """Run the harness; returns the log as a dict of equal-length column arrays."""
     check_steps(run.dt, run.dt_plant)

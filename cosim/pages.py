@@ -20,6 +20,7 @@ Linux, or a numpy without it), nothing is done.
 from __future__ import annotations
 
 import os
+from contextlib import contextmanager
 
 
 def _switch():
@@ -31,35 +32,17 @@ def _switch():
     return getattr(multiarray, "_set_madvise_hugepage", None)
 
 
-class SmallPages:
-    """``with SmallPages(): ...``: numpy gives no huge-page advice inside the block (see the module doc)."""
-
-    def __init__(self) -> None:
-        self._before: bool | None = None
-
-    def __enter__(self) -> "SmallPages":
-        if "NUMPY_MADVISE_HUGEPAGE" not in os.environ:
-            switch = _switch()
-            if switch is not None:
-                self._before = bool(switch(False))
-        return self
-
-    def __exit__(self, *exc) -> None:
-        if self._before is not None:
-            _switch()(self._before)
-            self._before = None
+@contextmanager
+def small_pages():
+    """``with small_pages(): ...``, or ``@small_pages()`` on a function: numpy gives no huge-page
+    advice inside (see the module doc)."""
+    switch = _switch() if "NUMPY_MADVISE_HUGEPAGE" not in os.environ else None
+    before = None if switch is None else bool(switch(False))
+    try:
+        yield
+    finally:
+        if before is not None:
+            switch(before)
 
 
-def small_pages(fn):
-    """`fn` run inside a SmallPages block."""
-    import functools
-
-    @functools.wraps(fn)
-    def wrapper(*args, **kwargs):
-        with SmallPages():
-            return fn(*args, **kwargs)
-
-    return wrapper
-
-
-__all__ = ["SmallPages", "small_pages"]
+__all__ = ["small_pages"]

@@ -108,7 +108,7 @@ class _Tee:
             s.add(columns)
 
 
-@small_pages  # the part log's read-backs (host warnings, string metrics) make arrays of 4 MiB and more (cosim.pages)
+@small_pages()  # the part log's read-backs (host warnings, string metrics) make arrays of 4 MiB and more (cosim.pages)
 def run_variant_to_parquet(sc: Scenario, variant: str, part_dir: str, gui: bool = False, *,
                            progress: Callable[[int, int], None] | None = None) -> dict:
     """Run one variant in this process and stream its log to ``part_dir/log.parquet``.
@@ -249,7 +249,7 @@ class Progress:
 # --------------------------------------------------------------------------------- a whole run
 
 
-@small_pages  # the parent's merge and summary too (cosim.pages; forked workers inherit the setting)
+@small_pages()  # the parent's merge and summary too (cosim.pages; forked workers inherit the setting)
 def run_scenario(sc: Scenario, out_dir: Path, *, overwrite: bool = False, variants: Sequence[str] | None = None,
                  formats: Sequence[str] = ("parquet",), plot: bool = True, quiet: bool = False,
                  gui: bool = False, jobs: int | None = None) -> RunOutcome:

@@ -7,7 +7,7 @@ import pytest
 
 from cosim import hosts
 from cosim.harness import StringRun, simulate
-from cosim.pages import SmallPages, _switch
+from cosim.pages import _switch, small_pages
 from cosim.profiles import Piecewise
 
 switch = _switch()
@@ -30,18 +30,18 @@ def advice_on(monkeypatch):
 
 
 def test_off_inside_and_restored(advice_on):
-    with SmallPages():
+    with small_pages():
         assert advice() is False
     assert advice() is True
     with pytest.raises(KeyError):  # restored when the block ends with an error too
-        with SmallPages():
+        with small_pages():
             raise KeyError("x")
     assert advice() is True
 
 
 def test_a_users_choice_is_kept(advice_on, monkeypatch):
     monkeypatch.setenv("NUMPY_MADVISE_HUGEPAGE", "1")
-    with SmallPages():
+    with small_pages():
         assert advice() is True
 
 
