@@ -13,6 +13,18 @@ import math
 import numpy as np
 
 
+def parquet_with_labels(path, string_columns) -> tuple:
+    """(a pyarrow ParquetFile of `path`, the set of its column names), the columns of
+    `string_columns` that it has read as dictionaries (the parquet reader builds them while
+    decoding), so that `labels` needs no dictionary_encode, which imports pyarrow.compute (about
+    40 ms).  The footer is read once (read_dictionary refuses a column the file does not have)."""
+    import pyarrow.parquet as pq
+
+    meta = pq.read_metadata(path)
+    names = set(meta.schema.to_arrow_schema().names)
+    return pq.ParquetFile(path, metadata=meta, read_dictionary=[c for c in string_columns if c in names]), names
+
+
 def numeric(table, name: str) -> np.ndarray:
     """A numeric column as float64 (int64 for integers), nulls as NaN (-1 for integers)."""
     import pyarrow as pa
@@ -83,4 +95,4 @@ def strings(table, name: str) -> np.ndarray:
     return np.array(words, dtype=object)[codes] if words else np.empty(len(codes), dtype=object)
 
 
-__all__ = ["flags", "labels", "numeric", "strings"]
+__all__ = ["flags", "labels", "numeric", "parquet_with_labels", "strings"]

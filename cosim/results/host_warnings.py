@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .arrow_numpy import flags, numeric, strings
+from .arrow_numpy import flags, numeric, parquet_with_labels, strings
 
 from ..control.modes import LABELS, Mode
 
@@ -101,15 +101,10 @@ def host_warnings(sc, variant, hosts: Sequence[str], rows: Mapping[str, np.ndarr
 
 def read_host_rows(part: Path) -> dict[str, np.ndarray]:
     """The columns host_warnings reads, from a variant's part log (empty when there is none)."""
-    import pyarrow.parquet as pq
-
     part = Path(part)
     if not part.is_file():
         return {}
-    # the string columns read as dictionaries (no dictionary_encode, which imports pyarrow.compute);
-    # read_dictionary names only columns the file has (it refuses others)
-    names = set(pq.read_schema(part).names)
-    f = pq.ParquetFile(part, read_dictionary=[c for c in ("vehicle", "role", "state") if c in names])
+    f, names = parquet_with_labels(part, ("vehicle", "role", "state"))
     cols = [c for c in ("vehicle", "role", "t", "state", "fault") if c in names]
     tab = f.read(columns=cols)
     read = {"t": numeric, "fault": flags}

@@ -35,7 +35,7 @@ import math
 from collections.abc import Mapping
 from pathlib import Path
 
-from .arrow_numpy import labels, numeric
+from .arrow_numpy import labels, numeric, parquet_with_labels
 
 COLUMNS = ("variant", "t", "vehicle", "role", "string_pos", "leader", "v", "a", "gap", "d_des")
 # a string needs at least two hosts: with one host behind a lead (Fig. 5) the verdict and the string
@@ -54,14 +54,10 @@ def _read(path: Path):
     (role lead; of several, the one the first member follows most often); one row per vehicle
     and time, else ValueError."""
     import numpy as np
-    import pyarrow.parquet as pq
 
     from ..analysis.string_stability import StringArrays
 
-    # the string columns read as dictionaries (no dictionary_encode, which imports pyarrow.compute);
-    # read_dictionary names only columns the file has (it refuses others)
-    have = set(pq.read_schema(path).names)
-    pf = pq.ParquetFile(path, read_dictionary=[c for c in ("variant", "vehicle", "role", "leader") if c in have])
+    pf, have = parquet_with_labels(path, ("variant", "vehicle", "role", "leader"))
     tb = pf.read(columns=[c for c in COLUMNS if c in have])
     if tb.num_rows == 0:
         return None
