@@ -162,21 +162,52 @@ class LogRows:
         self._others_last: tuple | None = None  # the last step's read-only others arrays and their codes
         self._marks: list[tuple[int, int, float]] = []  # per step of this chunk: (first row, first host row, t)
         self._last_labels: dict[str, tuple] = {}  # column -> (the Labels of the last call, their codes)
+        # Chunk buffers handed to the writer, and those it has let go of: a fresh chunk takes one of
+        # the latter (`_new_buffers`) instead of fresh memory, whose page faults cost a long run more
+        # than filling it (benchmarks/README.md, ninth session)
+        self._lent: list[dict[str, np.ndarray]] = []
+        self._free: list[dict[str, np.ndarray]] = []
+        self.reused = 0  # chunks that took a buffer back from the writer
 
     def _new_buffers(self) -> None:
-        # Fresh arrays for every chunk: the writer may keep the ones it was given (zero-copy arrow).
+        # Fresh arrays, or a set the writer has let go of (`_reclaim`): the writer may keep the ones
+        # it was given (zero-copy arrow) until it has written them.
         # The numeric host-only columns start missing (a memset), so that the rows of non-hosts and of
         # SUMO-driven hosts need no writes there; string_pos starts at -1 (non-hosts), a and jerk NaN
-        # (`complete` fills them in), the string codes at 0 ("") and the variant at its code.
+        # (`complete` fills them in), the string codes at 0 ("") and the variant at its code.  The
+        # other columns are written in every row of a step, so a reused set needs nothing there.
         cap = self.capacity
-        self.buf = {c.name: (np.full(cap, _PREFILL[c.name], dtype=_BUFFER[c.kind]) if c.name in _PREFILL
-                             else (np.zeros(cap, dtype=np.int32) if self.codes else np.empty(cap, dtype=object))
-                             if c.kind == STR
-                             else np.empty(cap, dtype=_BUFFER[c.kind])) for c in COLUMNS}
+        reuse = None
+        while self._free and reuse is None:
+            b = self._free.pop()
+            if len(b["t"]) == cap:  # (the capacity only grows: a smaller set is dropped)
+                reuse = b
+        if reuse is not None:
+            for c in COLUMNS:
+                if c.name in _PREFILL:
+                    reuse[c.name].fill(_PREFILL[c.name])
+                elif c.kind == STR and self.codes:  # (object columns: every row writes its strings)
+                    reuse[c.name].fill(0)
+            self.buf = reuse
+            self.reused += 1
+        else:
+            self.buf = {c.name: (np.full(cap, _PREFILL[c.name], dtype=_BUFFER[c.kind]) if c.name in _PREFILL
+                                 else (np.zeros(cap, dtype=np.int32) if self.codes else np.empty(cap, dtype=object))
+                                 if c.kind == STR
+                                 else np.empty(cap, dtype=_BUFFER[c.kind])) for c in COLUMNS}
         self.buf["variant"][:] = self._variant_code
         if self.codes:  # a host's mode value goes in as it is, and `_fill_steps` adds 1 (-1 + 1: "")
             self.buf["state"][:] = -1
         self.used = 0
+
+    def _reclaim(self) -> None:
+        """The chunk buffers lent so far go back to the free list once the writer holds none of the
+        rows it was given (a LogWriter's `buffered_rows` is 0: it has written them, and keeps no
+        reference).  A writer that does not say so (the harness's Collect keeps every chunk) gets
+        fresh arrays for every chunk."""
+        if getattr(self.writer, "buffered_rows", None) == 0:
+            self._free += self._lent
+            self._lent = []
 
     def _codes(self, name: str, values) -> np.ndarray:
         """The codes of column `name` for `values` (Labels, or a sequence of strings); with
@@ -354,18 +385,22 @@ class LogRows:
             for name in _STR_COLUMNS if self.codes else ():  # the words so far (a copy: the vocabulary grows on)
                 chunk[name] = Labels(chunk[name], tuple(self.vocab[name].words))
             self.pending = None
-            self.buf, self.used = None, 0
+            buf, self.buf, self.used = self.buf, None, 0
             if self._pool is None:
                 self.writer.append(chunk)
+                self._lent.append(buf)
+                self._reclaim()
             else:
                 self.wait()
                 self._inflight = self._pool.submit(self.writer.append, chunk)
+                self._lent.append(buf)
 
     def wait(self) -> None:
         """Until the chunk in flight is written (its error, if any, is raised here)."""
         f, self._inflight = self._inflight, None
         if f is not None:
             f.result()
+            self._reclaim()
 
     def close(self) -> None:
         """Flush, and wait until the writer has every row."""
@@ -373,6 +408,7 @@ class LogRows:
             self.flush()
             self.wait()
         finally:
+            self._lent, self._free = [], []
             if self._pool is not None:
                 if self._inflight is not None:  # interrupted while waiting: let the writer finish its chunk
                     futures_wait([self._inflight])

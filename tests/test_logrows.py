@@ -11,7 +11,7 @@ from cosim.control.edacc import Decision
 from cosim.hosts import HostStep
 from cosim.layout import COLUMN_NAMES
 from cosim.logrows import Collect, LogRows, Motion
-from cosim.sensing import Others, Snapshot
+from cosim.sensing import Labels, Others, Snapshot
 
 DT = 0.1
 
@@ -31,17 +31,18 @@ class _Interrupting:
 
 def synthetic_run(chunk_rows: int, steps: int = 40, n: int = 3, seed: int = 1, codes: bool = True,
                   interrupt_at: int | None = None, same_others: bool = False,
-                  others_first: bool = False) -> dict[str, np.ndarray]:
+                  others_first: bool = False, writer=None) -> dict[str, np.ndarray] | None:
     """Hosts with random speeds; a varying set of other vehicles ("lead" always, "t1"/"t2" now and then;
     `same_others`: t1 at every step, never t2, so that every step has the same rows).
-    `interrupt_at`: the step whose record is interrupted (the run stops there, as the bridge's does)."""
+    `interrupt_at`: the step whose record is interrupted (the run stops there, as the bridge's does).
+    `writer`: where the chunks go (a Collect by default); its columns, if it has any."""
     rng = np.random.default_rng(seed)
     v_h = rng.uniform(10, 20, (steps + 1, n))
     v_o = {vid: rng.uniform(5, 25, steps + 1) for vid in ("lead", "t1", "t2")}
     present = {"lead": np.ones(steps + 1, bool), "t1": rng.random(steps + 1) < 0.6, "t2": rng.random(steps + 1) < 0.3}
     if same_others:
         present["t1"], present["t2"] = np.ones(steps + 1, bool), np.zeros(steps + 1, bool)
-    writer = Collect()
+    writer = Collect() if writer is None else writer
     log = LogRows(writer, variant="syn", host_ids=[f"host{i}" for i in range(n)], string_pos=np.arange(n),
                   controllers=np.array(["edacc"] * (n - 1) + ["sumo-acc"], dtype=object), v_set=np.full(n, 20.0),
                   chunk_rows=chunk_rows, codes=codes, others_first=others_first)
@@ -75,7 +76,7 @@ def synthetic_run(chunk_rows: int, steps: int = 40, n: int = 3, seed: int = 1, c
         act = Actuation(z[:-1] + 0.5, z[:-1], z[:-1] + 100, np.full(n - 1, 2, np.int64), v_h[k + 1, :-1])
         log.record(snap, [(slice(0, n - 1), HostStep(d, act)), (slice(n - 1, n), None)], z.astype(bool))
     log.close()
-    return writer.columns()
+    return writer.columns() if hasattr(writer, "columns") else None
 
 
 def _same(one: dict, other: dict) -> None:
@@ -127,6 +128,89 @@ def test_chunks_do_not_change_the_log():
         a, b = one[c], many[c]
         assert a.dtype == b.dtype and len(a) == len(b), c
         assert (np.array_equal(a, b, equal_nan=True) if a.dtype.kind == "f" else (a == b).all()), c
+
+
+class _Poisoning(Collect):
+    """A writer that keeps a copy of each chunk and lets go of the arrays at once (`buffered_rows`
+    is 0, as a LogWriter that has written them), then fills the buffers behind them with junk: a
+    chunk that LogRows fills in a reused buffer must rewrite or prefill every cell of it."""
+
+    buffered_rows = 0
+
+    def __init__(self):
+        super().__init__()
+        self.buffers: set[int] = set()  # the buffers seen (by id): fewer than the chunks when reused
+
+    def append(self, cols):
+        super().append({k: np.array(v, copy=True) for k, v in cols.items()})
+        for v in cols.values():
+            a = v.codes if isinstance(v, Labels) else v
+            base = a.base if a.base is not None else a
+            self.buffers.add(id(base))
+            base[...] = {"f": -7.25, "i": 1, "b": True}.get(base.dtype.kind, "junk")
+
+
+@pytest.mark.parametrize("chunk_rows", [50, 7, 1])
+@pytest.mark.parametrize("same_others", [True, False])
+def test_reused_chunk_buffers_give_the_same_log(chunk_rows, same_others):
+    """LogRows fills a chunk in a buffer the writer has let go of (cosim.logrows._reclaim) instead of
+    fresh memory; the log is the one fresh buffers give, whatever the reused buffer held."""
+    fresh = synthetic_run(chunk_rows=chunk_rows, same_others=same_others)
+    w = _Poisoning()
+    reused = synthetic_run(chunk_rows=chunk_rows, same_others=same_others, writer=w)
+    assert len(w.chunks) >= 4 and len(w.buffers) < len(w.chunks) * len(COLUMN_NAMES) / 2  # (reused, so this can fail)
+    _same(fresh, reused)
+    # the harness's Collect keeps its chunks: never reused (a poisoned chunk would show in `fresh`)
+    objects = synthetic_run(chunk_rows=chunk_rows, same_others=same_others, codes=False, writer=_Poisoning())
+    _same(fresh, objects)
+
+
+def test_a_step_larger_than_the_chunks_gets_a_larger_buffer():
+    """A step with more rows than a chunk holds grows the capacity; the smaller buffers the writer
+    let go of are not reused for it (nor after it)."""
+    def snap(k, m):
+        ids = np.array([f"t{i}" for i in range(m)], dtype=object)
+        f = np.ones(m)
+        others = Others(vehicle=ids, role=np.full(m, "traffic", dtype=object), v=f * k, x=f, edge=np.full(m, "e", dtype=object),
+                        lane=np.zeros(m, np.int64), gap=f, leader=np.full(m, "", dtype=object), v_leader=f, v_limit=f)
+        z = np.zeros(1)
+        return Snapshot(t=k * DT, v=z + k, gap=z, leader=np.array(["t0"], dtype=object), v_leader=z, v_limit=z,
+                        next_limit=z, next_limit_dist=z, grade=z, flat=z.astype(bool), set=z.astype(bool),
+                        fault=z.astype(bool), x=z, edge=np.array(["e"], dtype=object), lane=np.zeros(1, np.int64),
+                        others=others)
+
+    w = _Poisoning()
+    log = LogRows(w, variant="v", host_ids=["h"], string_pos=np.arange(1), controllers=np.array(["sumo-acc"], dtype=object),
+                  v_set=np.ones(1), chunk_rows=1)
+    cap = log.capacity
+    sizes = [2] * (3 * cap) + [cap + 5] + [2] * (3 * cap)  # other vehicles per step: a crowd once
+    for k, m in enumerate(sizes):
+        log.record(snap(k, m), [(slice(0, 1), None)], np.zeros(1, bool))
+    log.close()
+    cols = w.columns()
+    assert len(cols["t"]) == sum(sizes) + len(sizes) and log.capacity >= cap + 6
+    per_step = np.unique(np.round(cols["t"] / DT).astype(int), return_counts=True)[1]
+    assert per_step.tolist() == [m + 1 for m in sizes]
+    assert (cols["v"][cols["role"] == "traffic"] == np.repeat(np.arange(len(sizes)), sizes)).all()
+
+
+def test_a_scratch_part_log_of_reused_chunks_reads_back_as_the_log(tmp_path):
+    """A worker's writer (LogWriter, scratch): row groups of one chunk, so each chunk's buffers come
+    back to LogRows; the part log read back is the log."""
+    from cosim.logrows import CHUNK_ROWS
+    from cosim.results.writer import SCRATCH_ROWS_PER_GROUP, LogWriter, read_log
+
+    assert SCRATCH_ROWS_PER_GROUP <= CHUNK_ROWS  # (each chunk a worker appends is written at once)
+    fresh = synthetic_run(chunk_rows=9)
+    w = LogWriter(tmp_path, scratch=True, rows_per_group=9)
+    assert synthetic_run(chunk_rows=9, writer=w) is None
+    w.close(complete=True)
+    assert w.row_groups >= 4
+    df = read_log(tmp_path)
+    assert len(df) == len(fresh["t"])
+    for c in COLUMN_NAMES:
+        a, b = fresh[c], df[c].to_numpy()
+        assert (np.array_equal(a, b.astype(a.dtype), equal_nan=True) if a.dtype.kind == "f" else (a == b).all()), c
 
 
 @pytest.mark.parametrize("chunk_rows", [10**6, 40, 1])

@@ -360,6 +360,10 @@ def fsync_dir(path: Path) -> None:
 # with the final log's zstd, dictionaries and column statistics, 13 % larger, and read back in 0.19
 # instead of 0.37 us/row.  Same columns, types and values.
 SCRATCH_OPTIONS = (("compression", "lz4"), ("use_dictionary", False), ("write_statistics", False))
+# A scratch file's row group: no larger than a chunk of the log rows (cosim.logrows.CHUNK_ROWS), so that
+# each chunk a worker appends is written at once and the writer keeps none of its arrays
+# (`buffered_rows` is 0): cosim.logrows then fills the same buffers again instead of fresh memory.
+SCRATCH_ROWS_PER_GROUP = 65_536
 
 
 class LogWriter:
@@ -377,10 +381,12 @@ class LogWriter:
 
     ``scratch=True`` writes a file that only cosim reads back (:data:`SCRATCH_OPTIONS`:
     faster to write and read, a little larger; moved into place without fsync, as the
-    file made from it is the durable one); the values are the same.
+    file made from it is the durable one); the values are the same.  Its row groups are
+    :data:`SCRATCH_ROWS_PER_GROUP` rows unless ``rows_per_group`` says otherwise (200,000 for
+    the final log).
     """
 
-    def __init__(self, out_dir: Path, formats: Sequence[str] = ("parquet",), rows_per_group: int = 200_000, *,
+    def __init__(self, out_dir: Path, formats: Sequence[str] = ("parquet",), rows_per_group: int | None = None, *,
                  scratch: bool = False):
         if isinstance(formats, str):
             formats = (formats,)
@@ -392,6 +398,8 @@ class LogWriter:
                 raise ValueError(f"unknown log format {f!r}; expected one of {FORMATS}")
         if len(set(formats)) != len(formats):
             raise ValueError(f"duplicate log format in {formats}")
+        if rows_per_group is None:  # the final log's row groups; a scratch file's, one chunk each
+            rows_per_group = SCRATCH_ROWS_PER_GROUP if scratch else 200_000
         if int(rows_per_group) != rows_per_group or rows_per_group < 1:
             raise ValueError(f"rows_per_group must be a positive integer, got {rows_per_group!r}")
 
