@@ -3,8 +3,10 @@
 Per host and step it makes only the calls that are needed (direct getters through
 `session.calls`):
 
-* getSpeed, getLeader (radar), getLaneID (edge and lane index, and the GPS lane) and
-  getDistance (odometer, the GPS distance to the next limit and the log's x): four reads;
+* getSpeed, getLeader (radar) and getDistance (odometer, the GPS distance to the next limit
+  and the log's x): three reads;
+* getLaneID (edge and lane index, and the GPS lane) only on a step after which the lanes the
+  hosts were on do not list the same vehicles as before (`LaneWatch`: one call per lane);
 * getNeighbors (the radar also sees a car entering the lane before its centre crosses)
   only on a lane that has a lane beside it on that side;
 * getSlope only on a network with elevation (its lane shapes have z);
@@ -115,6 +117,62 @@ class LaneTable(dict):
                 limit[r] = get(ids[r])
 
 
+class LaneWatch:
+    """The hosts' lane IDs after a step: getLaneID per host, or, while nothing has moved between
+    lanes, the last step's, known from one lane.getLastStepVehicleIDs per lane.
+
+    SUMO lists each vehicle on exactly one lane, the one getLaneID names (the lane its front is on;
+    a vehicle overlapping a lane behind or beside is not on that lane's list).  So if every lane
+    that held a host lists the same vehicles in the same order as at the last read, every host is
+    still on its lane.  Any change on those lanes -- a host or any other car entering, leaving,
+    passing or changing lanes -- reads every host again.  Watching pays on a string (two lane lists
+    instead of a thousand reads); it is not done for fewer than `MIN_HOSTS` hosts, nor while the
+    lanes list many more vehicles than hosts (dense traffic: the lists would change at almost
+    every step), nor while a host is on no lane (teleporting).  tests/test_bridge.py checks the
+    lanes against getLaneID at every step of a string that crosses edges and changes lanes."""
+
+    MIN_HOSTS = 16
+    MAX_PER_HOST = 2  # watched only while the lanes list at most this many vehicles per host
+    RETRY = 64  # steps before watching is tried again after MAX_PER_HOST stopped it
+
+    def __init__(self, calls: Calls, ids: Sequence[str]):
+        self.calls = calls
+        self.ids = list(ids)
+        self.on = len(self.ids) >= self.MIN_HOSTS
+        self.lanes: list[str] | None = None  # the hosts' lanes at the last read
+        self.lists: dict[str, tuple] = {}  # lane -> the vehicles it listed then ({}: not watching)
+        self._wait = 0  # steps until watching may be tried again
+        self.reads = 0  # steps that read every host (a measure for tests and benchmarks)
+
+    def read(self) -> tuple[list[str], bool]:
+        """(the hosts' lane IDs, whether they are the last read's: the same list object)."""
+        c = self.calls
+        now: dict[str, tuple] = {}
+        if self.lists:
+            get = c.lane_vehicles
+            now = {lane: get(lane) for lane in self.lists}
+            if now == self.lists:
+                return self.lanes, True
+        lanes = list(map(c.lane_id, self.ids))
+        self.reads += 1
+        same = lanes == self.lanes
+        if same:
+            lanes = self.lanes
+        self.lanes = lanes
+        self.lists = {}
+        if self.on:
+            if self._wait > 0:
+                self._wait -= 1
+            elif "" not in now and "" not in lanes:
+                get = c.lane_vehicles
+                lists = {lane: now[lane] if lane in now else get(lane) for lane in set(lanes)}
+                if sum(map(len, lists.values())) <= self.MAX_PER_HOST * len(lanes):
+                    self.lists = lists
+                else:
+                    self._wait = self.RETRY
+        return lanes, same
+
+
 class Sensors:
     """Reads the hosts' sensors (and the other vehicles' log values) from a running SUMO into Snapshots."""
 
@@ -138,6 +196,7 @@ class Sensors:
         self.neighbor_radar = neighbor_radar
         self.other_range = float(other_range)
         self.lanes = LaneTable(calls, facts)
+        self.watch = LaneWatch(calls, self.ids)
         # False when nothing can change a lane's limit during the run (no speed sign, no additional
         # file but cosim's): each lane's limit is then read once, when it is first seen
         self.dynamic_limits = dynamic_limits
@@ -147,7 +206,6 @@ class Sensors:
         self._gps_at = np.full(self.n, math.inf)  # m, odometer reading where it starts
         # the hosts' lanes of the last step, their rows, and what the snapshot took from them (v_limit,
         # edge, lane, next_limit): reused while no host changes lanes (and limits and look-ahead cannot change)
-        self._last_lanes: list[str] | None = None
         self._lane_codes = np.empty(0, dtype=np.intp)
         self._lane_view: tuple | None = None
         self._min_gap_of: dict[str, float] = {}
@@ -178,16 +236,15 @@ class Sensors:
         `others` (the scripted actors present, (ID, role)) is given; `traffic` adds traffic vehicles:
         "leaders" (those a host follows), "all" or "none"."""
         c, n, ids = self.c, self.n, self.ids
-        lane_ids = list(map(c.lane_id, ids))
+        lane_ids, same_lanes = self.watch.read()  # (same_lanes: the usual step, no host changed lanes)
         x = np.fromiter(map(c.distance, ids), dtype=float, count=n)
         radar = list(map(c.leader, ids, self._ranges))
-        same_lanes = lane_ids == self._last_lanes  # the usual step: no host changed lanes
         if same_lanes:
             codes = self._lane_codes
         else:
             codes = self.lanes.codes(lane_ids)
             codes.flags.writeable = False
-            self._last_lanes, self._lane_codes = lane_ids, codes
+            self._lane_codes = codes
             self._side = self.lanes.side[codes].nonzero()[0].tolist()  # the hosts with a lane beside theirs
 
         # --- radar: getLeader's gap excludes the host's minGap; add it back for the true bumper gap

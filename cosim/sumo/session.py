@@ -80,6 +80,7 @@ class Calls:
     lane_max_speed: Callable[[str], float]
     lane_edge: Callable[[str], str]
     edge_lanes: Callable[[str], int]
+    lane_vehicles: Callable[[str], tuple]
     # per step, not per vehicle
     step: Callable[[], None]
     collisions: Callable[[], tuple]
@@ -100,6 +101,7 @@ class Calls:
             self.lane_max_speed = raw.lane_getMaxSpeed
             self.lane_edge = raw.lane_getEdgeID
             self.edge_lanes = raw.edge_getLaneNumber
+            self.lane_vehicles = raw.lane_getLastStepVehicleIDs
             # libsumo.simulationStep without its step-listener loop (cosim registers no step listener)
             self.step = raw.simulation_step
             self.collisions = raw.simulation_getCollisions
@@ -119,6 +121,7 @@ class Calls:
             self.lane_max_speed = api.lane.getMaxSpeed
             self.lane_edge = api.lane.getEdgeID
             self.edge_lanes = api.edge.getLaneNumber
+            self.lane_vehicles = api.lane.getLastStepVehicleIDs
             self.step = api.simulationStep
             self.collisions = api.simulation.getCollisions
             self.teleports = api.simulation.getStartingTeleportNumber
