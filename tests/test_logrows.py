@@ -31,11 +31,12 @@ class _Interrupting:
 
 def synthetic_run(chunk_rows: int, steps: int = 40, n: int = 3, seed: int = 1, codes: bool = True,
                   interrupt_at: int | None = None, same_others: bool = False,
-                  others_first: bool = False, writer=None) -> dict[str, np.ndarray] | None:
+                  others_first: bool = False, writer=None, logs: list | None = None) -> dict[str, np.ndarray] | None:
     """Hosts with random speeds; a varying set of other vehicles ("lead" always, "t1"/"t2" now and then;
     `same_others`: t1 at every step, never t2, so that every step has the same rows).
     `interrupt_at`: the step whose record is interrupted (the run stops there, as the bridge's does).
-    `writer`: where the chunks go (a Collect by default); its columns, if it has any."""
+    `writer`: where the chunks go (a Collect by default); its columns, if it has any.  `logs` gets the
+    LogRows."""
     rng = np.random.default_rng(seed)
     v_h = rng.uniform(10, 20, (steps + 1, n))
     v_o = {vid: rng.uniform(5, 25, steps + 1) for vid in ("lead", "t1", "t2")}
@@ -46,6 +47,8 @@ def synthetic_run(chunk_rows: int, steps: int = 40, n: int = 3, seed: int = 1, c
     log = LogRows(writer, variant="syn", host_ids=[f"host{i}" for i in range(n)], string_pos=np.arange(n),
                   controllers=np.array(["edacc"] * (n - 1) + ["sumo-acc"], dtype=object), v_set=np.full(n, 20.0),
                   chunk_rows=chunk_rows, codes=codes, others_first=others_first)
+    if logs is not None:
+        logs.append(log)
     motion = Motion(n, DT)
     for k in range(steps + 1):
         tracked = motion.tracked
@@ -195,17 +198,16 @@ def test_a_step_larger_than_the_chunks_gets_a_larger_buffer():
 
 
 def test_a_scratch_part_log_of_reused_chunks_reads_back_as_the_log(tmp_path):
-    """A worker's writer (LogWriter, scratch): row groups of one chunk, so each chunk's buffers come
-    back to LogRows; the part log read back is the log."""
-    from cosim.logrows import CHUNK_ROWS
-    from cosim.results.writer import SCRATCH_ROWS_PER_GROUP, LogWriter, read_log
+    """A worker's writer (LogWriter, scratch) writes each chunk at once, as one row group, so each
+    chunk's buffers come back to LogRows for the one after the next (one chunk is in flight in the
+    bridge's background writer); the part log read back is the log."""
+    from cosim.results.writer import LogWriter, read_log
 
-    assert SCRATCH_ROWS_PER_GROUP <= CHUNK_ROWS  # (each chunk a worker appends is written at once)
     fresh = synthetic_run(chunk_rows=9)
-    w = LogWriter(tmp_path, scratch=True, rows_per_group=9)
-    assert synthetic_run(chunk_rows=9, writer=w) is None
+    w, logs = LogWriter(tmp_path, scratch=True), []
+    assert synthetic_run(chunk_rows=9, writer=w, logs=logs) is None
     w.close(complete=True)
-    assert w.row_groups >= 4
+    assert w.row_groups >= 4 and logs[0].reused == w.row_groups - 1  # (all but the first chunk)
     df = read_log(tmp_path)
     assert len(df) == len(fresh["t"])
     for c in COLUMN_NAMES:

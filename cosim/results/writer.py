@@ -360,10 +360,12 @@ def fsync_dir(path: Path) -> None:
 # with the final log's zstd, dictionaries and column statistics, 13 % larger, and read back in 0.19
 # instead of 0.37 us/row.  Same columns, types and values.
 SCRATCH_OPTIONS = (("compression", "lz4"), ("use_dictionary", False), ("write_statistics", False))
-# A scratch file's row group: no larger than a chunk of the log rows (cosim.logrows.CHUNK_ROWS), so that
-# each chunk a worker appends is written at once and the writer keeps none of its arrays
-# (`buffered_rows` is 0): cosim.logrows then fills the same buffers again instead of fresh memory.
-SCRATCH_ROWS_PER_GROUP = 65_536
+# A scratch file's row groups: each append is written at once, as one row group (a chunk of the log
+# rows: cosim.logrows.CHUNK_ROWS, tens of thousands of rows), so that the writer keeps none of the
+# arrays it was given (`buffered_rows` is 0) and cosim.logrows fills the same buffers again instead
+# of fresh memory.  (A threshold of a chunk's size would miss: a chunk holds whole steps, a few rows
+# fewer than its capacity.)
+SCRATCH_ROWS_PER_GROUP = 1
 
 
 class LogWriter:
@@ -383,7 +385,7 @@ class LogWriter:
     faster to write and read, a little larger; moved into place without fsync, as the
     file made from it is the durable one); the values are the same.  Its row groups are
     :data:`SCRATCH_ROWS_PER_GROUP` rows unless ``rows_per_group`` says otherwise (200,000 for
-    the final log).
+    the final log): each append is then written at once.
     """
 
     def __init__(self, out_dir: Path, formats: Sequence[str] = ("parquet",), rows_per_group: int | None = None, *,

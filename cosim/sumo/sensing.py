@@ -30,6 +30,7 @@ import math
 import re
 from dataclasses import dataclass
 from itertools import repeat
+from operator import itemgetter
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -38,6 +39,7 @@ import numpy as np
 from ..sensing import Labels, Others, Snapshot, Vocabulary
 from .session import Calls
 
+_first, _second = itemgetter(0), itemgetter(1)
 _SHAPE_3D = re.compile(r'shape="[^"]*?[^ ",]+,[^ ",]+,[^ ",]+')  # a shape point with x, y and z
 
 
@@ -248,9 +250,8 @@ class Sensors:
             self._side = self.lanes.side[codes].nonzero()[0].tolist()  # the hosts with a lane beside theirs
 
         # --- radar: getLeader's gap excludes the host's minGap; add it back for the true bumper gap
-        lid, raw_gap = zip(*radar) if n else ((), ())
-        lid = list(lid)
-        gap = np.array(raw_gap, dtype=float) + self.min_gap
+        lid = list(map(_first, radar))
+        gap = np.fromiter(map(_second, radar), dtype=float, count=n) + self.min_gap  # (cheaper than zip(*radar))
         if self.neighbor_radar and self._side:
             self._neighbours(self._side, codes, lid, gap)
         if lid != self._last_lid:  # the hosts' leaders change rarely: what their IDs say, once
