@@ -21,7 +21,8 @@ beside another lane while no host changes lanes, and the other vehicles' ID, rol
 edge, lane and limit arrays (read-only, kept per set of values) while the same vehicles come
 back; cosim.logrows reuses its codes for such arrays.
 
-The values are exactly those of the per-host getters they replace (tests/test_bridge.py).
+The values are exactly those of the per-host getters they replace (tests/test_bridge.py,
+tests/test_lane_watch.py).
 """
 
 from __future__ import annotations
