@@ -50,9 +50,10 @@ PARTS = ".parts"  # in the run's work folder: one sub-folder per variant
 # them imports pandas, which neither the parent nor a worker needs.
 # The result modules each worker and then the parent import anyway: once, before the fork, instead
 # of in each worker (0.05-0.1 s each, in every worker's start-up).  Not pyarrow.compute (about 40 ms):
-# only an Array.cast imports it, and the writer builds its string columns and the merge reads its
-# parts without one (cosim.results.writer._gathered; benchmarks/README.md, "Eighth session").
-WORKER_MODULES = ("numpy", "pyarrow", "pyarrow.parquet", "cosim.results.writer",
+# only an Array.cast imports it, and the merge reads its parts without one; the writer's string
+# columns call arrow's take kernel through pyarrow._compute (4 ms) instead (cosim.results.writer._take;
+# benchmarks/README.md, "Eighth session" and "Ninth session").
+WORKER_MODULES = ("numpy", "pyarrow", "pyarrow._compute", "pyarrow.parquet", "cosim.results.writer",
                   "cosim.results.summary", "cosim.results.events", "cosim.results.comparison",
                   "cosim.results.string_summary", "cosim.analysis.string_stability", "cosim.sumo.bridge")
 

@@ -412,28 +412,17 @@ def test_writing_a_short_log_does_not_import_pandas(tmp_path):
 
 @settings(max_examples=60, deadline=None)
 @given(words=st.lists(st.text(max_size=6), min_size=1, max_size=8, unique=True),
-       picks=st.lists(st.integers(0, 7), max_size=40), small=st.booleans())
-def test_gathered_strings_equal_the_dictionary_cast(words, picks, small):
-    """writer._gathered builds dictionary[codes] from buffers where pyarrow.compute is not loaded;
-    the cast it saves is the reference (and is what it falls back to above GATHER_BYTES)."""
-    before = writer.GATHER_BYTES, writer.GATHER_ROWS, writer._compute_loaded
-    if small:  # the limits, past which it casts
-        writer.GATHER_BYTES, writer.GATHER_ROWS = (3, before[1]) if len(picks) % 2 else (before[0], 2)
-    writer._compute_loaded = lambda: False  # (this process has imported it: pa.array does)
-    try:
-        _check_gathered(words, picks)
-    finally:
-        writer.GATHER_BYTES, writer.GATHER_ROWS, writer._compute_loaded = before
-
-
-def _check_gathered(words, picks):
+       picks=st.lists(st.integers(0, 7), max_size=40))
+def test_taken_strings_equal_the_dictionary_cast(words, picks):
+    """writer._take builds dictionary[codes] with arrow's take kernel (without importing
+    pyarrow.compute); the dictionary cast it replaces is the reference."""
     import pyarrow as pa
 
     dictionary = writer._string_array(words)
-    if dictionary is None:  # a lone surrogate: not a case for the gather
+    if dictionary is None:  # a lone surrogate: the general path takes it
         return
     codes = np.array([p % len(words) for p in picks], dtype=np.int32)
-    got = writer._gathered(codes, dictionary)
+    got = writer._take(codes, dictionary)
     want = pa.DictionaryArray.from_arrays(pa.array(codes, pa.int32()), dictionary).cast(pa.string())
     assert got.type == pa.string() and got.equals(want)
     assert got.to_pylist() == [words[c] for c in codes]

@@ -173,54 +173,31 @@ def _from_numpy(kind: str, a: np.ndarray) -> pa.Array | None:
             return None  # a lone surrogate: the general path says so
         index = {x: i for i, x in enumerate(distinct)}
         codes = np.fromiter(map(index.__getitem__, values), dtype=np.int32, count=n)
-        return _gathered(codes, dictionary)
+        return _take(codes, dictionary)
     return None
 
 
-GATHER_ROWS = 40_000  # a string column of at most this many rows is gathered in numpy (_gathered) ...
-GATHER_BYTES = 1 << 21  # ... and of at most this many bytes (16 bytes of index per byte)
+def _take(codes: np.ndarray, dictionary: pa.Array) -> pa.Array:
+    """The string array ``dictionary[codes]`` (codes int32, all in range): arrow's C++ ``take``
+    kernel, the same array as ``DictionaryArray.from_arrays(codes, dictionary).cast(pa.string())``
+    (tests/test_results.py).
 
-
-def _compute_loaded() -> bool:
-    return "pyarrow.compute" in sys.modules
-
-
-def _gathered(codes: np.ndarray, dictionary: pa.Array) -> pa.Array:
-    """The string array ``dictionary[codes]`` (codes int32, all in range).
-
-    ``DictionaryArray.from_arrays(codes, dictionary).cast(pa.string())``, except in a process
-    that has not imported pyarrow.compute, for a short column: any Array.cast imports it (about
-    40 ms, in the parent or in every worker; benchmarks/README.md, "Eighth session"), and a short
-    run's log needs nothing else of it.  There the bytes are gathered in numpy, one int64 index
-    per byte: about 66 ns more per row than the cast (4.9 against 0.5 ms for 65,536 rows of
-    1,000 words), so a column of more than GATHER_ROWS rows or GATHER_BYTES bytes (a long run's
-    65,536-row chunks, where 40 ms are paid back within the first chunk) is cast, and from then
-    on every column.  Both give the same array (tests/test_results.py)."""
-    n = codes.size
-    if n > GATHER_ROWS or _compute_loaded():
-        return _cast_dictionary(codes, dictionary)
-    offsets_w = np.frombuffer(dictionary.buffers()[1], dtype=np.int32, count=len(dictionary) + 1,
-                              offset=dictionary.offset * 4)
-    data_buffer = dictionary.buffers()[2]
-    blob = np.frombuffer(data_buffer, dtype=np.uint8) if data_buffer is not None else np.zeros(0, np.uint8)
-    starts = offsets_w[:-1].astype(np.int64)
-    lengths = (offsets_w[1:] - offsets_w[:-1]).astype(np.int64)
-    row_len = lengths[codes]
-    offsets = np.zeros(n + 1, dtype=np.int64)
-    np.cumsum(row_len, out=offsets[1:])
-    total = int(offsets[-1])
-    if total > GATHER_BYTES:
-        return _cast_dictionary(codes, dictionary)
-    # byte j of the output, in row i, is byte starts[codes[i]] + (j - offsets[i]) of the words
-    index = np.repeat(starts[codes] - offsets[:-1], row_len)
-    index += np.arange(total, dtype=np.int64)
-    data = blob[index]
-    return pa.Array.from_buffers(pa.string(), n, [None, pa.py_buffer(offsets.astype(np.int32)), pa.py_buffer(data)])
-
-
-def _cast_dictionary(codes: np.ndarray, dictionary: pa.Array) -> pa.Array:
+    It is called through ``pyarrow._compute.call_function``, the function that
+    ``pyarrow.compute.call_function`` re-exports, because importing ``pyarrow.compute`` itself
+    makes a Python wrapper for each of its hundreds of kernels: 40-47 ms, in the parent or in every
+    worker (benchmarks/README.md, "Eighth session"), against 4 ms for ``pyarrow._compute``.  In a
+    worker of a long run, that import held the GIL for ~45 ms while the step loop waited (ninth
+    session).  The public module is the fallback should pyarrow move the private one."""
     indices = pa.Array.from_buffers(pa.int32(), codes.size, [None, pa.py_buffer(np.ascontiguousarray(codes, np.int32))])
-    return pa.DictionaryArray.from_arrays(indices, dictionary).cast(pa.string())
+    return _call_function()("take", [dictionary, indices])
+
+
+def _call_function():
+    try:
+        from pyarrow._compute import call_function
+    except ImportError:  # pragma: no cover - a pyarrow without the private module
+        from pyarrow.compute import call_function
+    return call_function
 
 
 def _string_array(words: Sequence[str]) -> pa.Array | None:
@@ -237,7 +214,7 @@ def _string_array(words: Sequence[str]) -> pa.Array | None:
 
 def _from_labels(name: str, kind: str, codes: np.ndarray, words: Sequence[str]) -> pa.Array:
     """A string column held as int codes into `words` (cosim.sensing.Labels, what cosim.logrows
-    hands over): an arrow string array gathered from the words (_gathered), so no Python object is
+    hands over): an arrow string array taken from the words (_take), so no Python object is
     made per row."""
     if kind != layout.STR:
         raise ValueError(f"column {name!r}: labels given for a {kind} column")
@@ -248,7 +225,7 @@ def _from_labels(name: str, kind: str, codes: np.ndarray, words: Sequence[str]) 
     dictionary = _string_array(words)
     if dictionary is None:
         return _to_arrow(name, kind, np.array(list(words), dtype=object)[codes])
-    return _gathered(codes, dictionary)
+    return _take(codes, dictionary)
 
 
 def _to_arrow(name: str, kind: str, values: Any) -> pa.Array:
