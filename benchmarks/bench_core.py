@@ -77,11 +77,16 @@ def one_cosim(controller: str, n: int, steps: int) -> dict:
     """One bridge run of a string on the long motorway, in this process: wall s, peak RSS."""
     import resource
 
+    import importlib
+
     from cosim.results.writer import LogWriter
+    from cosim.runner import WORKER_MODULES
     from cosim.scenario.model import load
     from cosim.sumo.bridge import CoSimulation, SumoSession, sumo_args
     from cosim.road.networks import network
 
+    for m in WORKER_MODULES:  # what a worker has imported before it starts (its parent did, before the fork)
+        importlib.import_module(m)
     with tempfile.TemporaryDirectory() as d:
         f = Path(d) / "s.toml"
         f.write_text(STRING_TOML.format(n=n, duration=steps * 0.1, controller=controller))
