@@ -130,6 +130,21 @@ def test_a_host_on_no_lane_is_read_every_step():
     assert w.reads == 4 and c.list_reads == 0
 
 
+def test_lanes_left_unwatched_are_not_compared_later():
+    """A host teleports (on no lane: not watched) and comes back to the very lane lists of before:
+    the watch must not take the old lists' word for it."""
+    c = FakeCalls(_cars(20))
+    w = LaneWatch(c, list(c.lane_of))
+    w.read()
+    w.read()
+    c.lane_of["h5"] = ""
+    lanes, same = w.read()
+    assert lanes[5] == "" and not same and w.reads == 2
+    c.lane_of["h5"] = "a_0"
+    lanes, same = w.read()
+    assert lanes == ["a_0"] * 20 and not same and w.reads == 3
+
+
 def test_too_few_hosts_are_never_watched():
     c = FakeCalls(_cars(LaneWatch.MIN_HOSTS - 1))
     w = LaneWatch(c, list(c.lane_of))

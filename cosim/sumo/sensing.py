@@ -150,7 +150,7 @@ class LaneWatch:
     def read(self) -> tuple[list[str], bool]:
         """(the hosts' lane IDs, whether they are the last read's: the same list object)."""
         c = self.calls
-        now: dict[str, tuple] = {}
+        now = None
         if self.lists:
             get = c.lane_vehicles
             now = {lane: get(lane) for lane in self.lists}
@@ -161,19 +161,24 @@ class LaneWatch:
         same = lanes == self.lanes
         if same:
             lanes = self.lanes
-        self.lanes = lanes
-        self.lists = {}
+        else:
+            self.lanes = lanes
         if self.on:
-            if self._wait > 0:
-                self._wait -= 1
-            elif "" not in now and "" not in lanes:
-                get = c.lane_vehicles
-                lists = {lane: now[lane] if lane in now else get(lane) for lane in set(lanes)}
-                if sum(map(len, lists.values())) <= self.MAX_PER_HOST * len(lanes):
-                    self.lists = lists
-                else:
-                    self._wait = self.RETRY
+            self._watch(lanes, now or {})
         return lanes, same
+
+    def _watch(self, lanes: list[str], now: dict[str, tuple]) -> None:
+        """Watch the lanes `lanes` from here on (their lists: those of `now`, read already, or read)."""
+        self.lists = {}
+        if self._wait > 0:
+            self._wait -= 1
+        elif "" not in now and "" not in lanes:
+            get = self.calls.lane_vehicles
+            lists = {lane: now[lane] if lane in now else get(lane) for lane in set(lanes)}
+            if sum(map(len, lists.values())) <= self.MAX_PER_HOST * len(lanes):
+                self.lists = lists
+            else:
+                self._wait = self.RETRY
 
 
 class Sensors:
