@@ -131,8 +131,9 @@ class LaneWatch:
     passing or changing lanes -- reads every host again.  Watching pays on a string (two lane lists
     instead of a thousand reads); it is not done for fewer than `MIN_HOSTS` hosts, nor while the
     lanes list many more vehicles than hosts (dense traffic: the lists would change at almost
-    every step), nor while a host is on no lane (teleporting).  tests/test_bridge.py checks the
-    lanes against getLaneID at every step of a string that crosses edges and changes lanes."""
+    every step), nor while a host is on no lane (teleporting).  tests/test_lane_watch.py checks
+    the lanes against getLaneID at every step of overtaking traffic that crosses edges and
+    changes lanes."""
 
     MIN_HOSTS = 16
     MAX_PER_HOST = 2  # watched only while the lanes list at most this many vehicles per host
