@@ -13,7 +13,7 @@ edge arrive from the sensors as Labels whose words are translated once (then one
 per step).  Object arrays are accepted too: a dict
 lookup per value, by their tuple for the few other vehicles of a step, and once for a
 read-only array passed again (the harness's constant columns).
-The writer builds arrow dictionary arrays from the codes and casts them to strings, which
+The writer takes each string column's words by its codes (arrow's take kernel), which
 costs no Python object per row (benchmarks/README.md).  The acceleration of a row needs the speed of
 the next step: `Motion` computes a(t) = (v(t+dt) - v(t)) / dt and the jerk
 (a(t) - a(t-dt)) / dt at the next step, and `LogRows.complete` fills them in.
@@ -203,8 +203,8 @@ class LogRows:
     def _reclaim(self) -> None:
         """The chunk buffers lent so far go back to the free list once the writer holds none of the
         rows it was given (a LogWriter's `buffered_rows` is 0: it has written them, and keeps no
-        reference).  A writer that does not say so (the harness's Collect keeps every chunk) gets
-        fresh arrays for every chunk."""
+        reference; the runner's tee says what its log writer says).  A writer that does not say so
+        (the harness's Collect keeps every chunk) gets fresh arrays for every chunk."""
         if getattr(self.writer, "buffered_rows", None) == 0:
             self._free += self._lent
             self._lent = []
@@ -379,6 +379,9 @@ class LogRows:
     def flush(self) -> None:
         """Hand the rows so far to the writer (rows still waiting for their acceleration keep NaN)."""
         if self.used:
+            # the chunk in flight first, while these rows are still in place: a Ctrl-C in the wait
+            # leaves them to `close` (handed on after it, the chunk would be lost)
+            self.wait()
             self._fill_steps()
             u = self.used
             chunk = {name: arr[:u] for name, arr in self.buf.items()}
@@ -391,15 +394,21 @@ class LogRows:
                 self._lent.append(buf)
                 self._reclaim()
             else:
-                self.wait()
                 self._inflight = self._pool.submit(self.writer.append, chunk)
                 self._lent.append(buf)
 
     def wait(self) -> None:
-        """Until the chunk in flight is written (its error, if any, is raised here)."""
-        f, self._inflight = self._inflight, None
+        """Until the chunk in flight is written (its error, if any, is raised here).  Interrupted
+        while it is still being written, the chunk stays in flight (`close` waits for it)."""
+        f = self._inflight
         if f is not None:
-            f.result()
+            try:
+                f.result()
+            except BaseException:
+                if f.done():  # the writer's own error: nothing is in flight any more
+                    self._inflight = None
+                raise
+            self._inflight = None
             self._reclaim()
 
     def close(self) -> None:

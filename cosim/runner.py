@@ -98,7 +98,11 @@ class RunOutcome:
 
 class _Tee:
     """The writer the bridge sees: each batch goes to the log writer and to every sink (the summary,
-    the event detector, the comparison metrics)."""
+    the event detector, the comparison metrics).
+
+    A sink keeps no view of a batch's arrays, only what it computes from them (or copies): once
+    the log writer has written a batch (`buffered_rows` 0), cosim.logrows fills the same buffers
+    with the next rows (tests/test_logrows.py runs a string through this tee)."""
 
     def __init__(self, writer, *sinks):
         self.writer, self.sinks = writer, sinks
@@ -107,6 +111,11 @@ class _Tee:
         self.writer.append(columns)
         for s in self.sinks:
             s.add(columns)
+
+    @property
+    def buffered_rows(self) -> int:
+        """The log writer's rows not yet written (cosim.logrows reuses a chunk's buffers at 0)."""
+        return self.writer.buffered_rows
 
 
 @small_pages()  # the part log's read-backs (host warnings, string metrics) make arrays of 4 MiB and more (cosim.pages)

@@ -198,13 +198,13 @@ def test_a_step_larger_than_the_chunks_gets_a_larger_buffer():
 
 
 def test_a_scratch_part_log_of_reused_chunks_reads_back_as_the_log(tmp_path):
-    """A worker's writer (LogWriter, scratch) writes each chunk at once, as one row group, so each
-    chunk's buffers come back to LogRows for the one after the next (one chunk is in flight in the
-    bridge's background writer); the part log read back is the log."""
+    """A scratch LogWriter whose row groups are no larger than a chunk (a long run's chunks against
+    SCRATCH_ROWS_PER_GROUP: the bridge test below) writes each chunk at once, so each chunk's
+    buffers come back to LogRows for the next; the part log read back is the log."""
     from cosim.results.writer import LogWriter, read_log
 
     fresh = synthetic_run(chunk_rows=9)
-    w, logs = LogWriter(tmp_path, scratch=True), []
+    w, logs = LogWriter(tmp_path, scratch=True, rows_per_group=9), []
     assert synthetic_run(chunk_rows=9, writer=w, logs=logs) is None
     w.close(complete=True)
     assert w.row_groups >= 4 and logs[0].reused == w.row_groups - 1  # (all but the first chunk)
@@ -311,3 +311,101 @@ controller = "edacc"
     expect = full[k % 4 == 0].reset_index(drop=True)
     assert set(sub.role) == {"host", "lead", "cut_in"} and len(sub) == len(expect)
     pd.testing.assert_frame_equal(sub, expect)
+
+
+@pytest.mark.sumo
+def test_a_long_bridge_run_reuses_its_chunks_through_the_runners_tee(tmp_path, monkeypatch):
+    """A worker's writer (the runner's tee over a scratch LogWriter, behind DropArrived) lets
+    LogRows reuse its chunks; the part log is the one fresh buffers give."""
+    import cosim.logrows as lr
+    from cosim.runner import run_variant_to_parquet
+    from cosim.scenario.model import load
+
+    (tmp_path / "s.toml").write_text("""
+[scenario]
+name = "reuse"
+duration = 400.0
+log_every = 1
+[hosts]
+count = 40
+speed = 15.0
+set_speed = 15.0
+gap = 30.0
+[lead]
+speed = 15.0
+gap = 30.0
+[variants.v]
+controller = "sumo-acc"
+""")
+    made = []
+    init = lr.LogRows.__init__
+
+    def keep(self, *a, **kw):
+        init(self, *a, **kw)
+        made.append(self)
+
+    monkeypatch.setattr(lr.LogRows, "__init__", keep)
+    sc = load(tmp_path / "s.toml")
+    res = run_variant_to_parquet(sc, "v", str(tmp_path / "reused"))
+    assert res["complete"], res
+    assert made[-1].reused >= 1  # 4,000 steps of 41 rows: three chunks, the third in the first one's buffers
+    monkeypatch.setattr(lr.LogRows, "_reclaim", lambda self: None)  # fresh buffers only
+    assert run_variant_to_parquet(sc, "v", str(tmp_path / "fresh"))["complete"]
+    assert made[-1].reused == 0
+    reused, fresh = (pd.read_parquet(tmp_path / d / "log.parquet") for d in ("reused", "fresh"))
+    assert len(reused) == 4000 * 41  # (t = 0 .. 399.9 s)
+    pd.testing.assert_frame_equal(reused, fresh)
+
+
+def test_a_ctrl_c_while_the_last_chunk_is_written_loses_no_row(monkeypatch):
+    """Ctrl-C while a full chunk waits for the one in flight (the bridge's background writer): the
+    rows of both reach the writer when the log is closed."""
+    import threading
+    from concurrent.futures import Future
+
+    gate = threading.Event()
+
+    class Slow(Collect):
+        def append(self, cols):
+            gate.wait(10)
+            super().append(cols)
+
+    w = Slow()
+    n = 2
+    log = LogRows(w, variant="v", host_ids=["h0", "h1"], string_pos=np.arange(n),
+                  controllers=np.array(["sumo-acc"] * n, dtype=object), v_set=np.ones(n), chunk_rows=1,
+                  background=True)
+    z = np.zeros(n)
+
+    def snap(k):
+        return Snapshot(t=k * DT, v=z + k, gap=z, leader=np.array(["", ""], dtype=object), v_leader=z, v_limit=z,
+                        next_limit=z, next_limit_dist=z, grade=z, flat=z.astype(bool), set=z.astype(bool),
+                        fault=z.astype(bool), x=z + k, edge=np.array(["e", "e"], dtype=object),
+                        lane=np.zeros(n, np.int64), others=None)
+
+    steps_per_chunk = log.capacity // n
+    k = 0
+    for _ in range(steps_per_chunk + 1):  # the first chunk goes to the writer, which holds it at the gate
+        log.record(snap(k), [(slice(0, n), None)], z.astype(bool))
+        k += 1
+    assert log._inflight is not None
+    real = Future.result
+    hits = []
+
+    def interrupted(self, timeout=None):  # Ctrl-C in the wait, while the writer still holds the gate
+        if not hits:
+            hits.append(1)
+            raise KeyboardInterrupt
+        return real(self, timeout)
+
+    monkeypatch.setattr(Future, "result", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        for _ in range(steps_per_chunk + 1):  # the second chunk fills, and its flush waits
+            log.record(snap(k), [(slice(0, n), None)], z.astype(bool))
+            k += 1
+    recorded = k  # steps 0 .. k - 1; step k, whose record was interrupted, logged nothing
+    gate.set()
+    log.close()
+    t = w.columns()["t"]
+    assert hits and len(t) == recorded * n
+    assert np.array_equal(np.unique(np.round(t / DT).astype(int)), np.arange(recorded))

@@ -482,3 +482,18 @@ def test_a_run_does_not_import_pyarrow_compute(tmp_path):
     assert out.returncode == 0, out.stderr
     assert (tmp_path / "out" / "log.parquet").is_file() and (tmp_path / "out" / "events.parquet").is_file()
     assert not marker.exists(), f"pyarrow.compute imported by {marker.read_text().split()}"
+
+
+def test_taken_strings_without_the_private_compute_module(monkeypatch):
+    """writer._take falls back to pyarrow.compute's public call_function when pyarrow moves its
+    private module: the same arrays."""
+    import sys
+
+    dictionary = writer._string_array(["lead", "host", "", "cut_in0"])
+    codes = np.array([1, 1, 0, 2, 3, 1], dtype=np.int32)
+    want = writer._take(codes, dictionary)
+    monkeypatch.setitem(sys.modules, "pyarrow._compute", None)  # an import of it now fails
+    with pytest.raises(ImportError):
+        import pyarrow._compute  # noqa: F401
+    got = writer._take(codes, dictionary)
+    assert got.equals(want) and got.to_pylist() == ["host", "host", "lead", "", "cut_in0", "host"]

@@ -337,12 +337,13 @@ def fsync_dir(path: Path) -> None:
 # with the final log's zstd, dictionaries and column statistics, 13 % larger, and read back in 0.19
 # instead of 0.37 us/row.  Same columns, types and values.
 SCRATCH_OPTIONS = (("compression", "lz4"), ("use_dictionary", False), ("write_statistics", False))
-# A scratch file's row groups: each append is written at once, as one row group (a chunk of the log
-# rows: cosim.logrows.CHUNK_ROWS, tens of thousands of rows), so that the writer keeps none of the
-# arrays it was given (`buffered_rows` is 0) and cosim.logrows fills the same buffers again instead
-# of fresh memory.  (A threshold of a chunk's size would miss: a chunk holds whole steps, a few rows
-# fewer than its capacity.)
-SCRATCH_ROWS_PER_GROUP = 1
+# A scratch file's row groups: a batch of at least this many rows is written at once, as one row
+# group, and smaller ones are gathered up to it.  A long run's chunk of the log rows
+# (cosim.logrows.CHUNK_ROWS, 65,536; whole steps, so a few rows fewer) is then written as it comes,
+# the writer keeps none of its arrays (`buffered_rows` is 0) and cosim.logrows fills the same
+# buffers again instead of fresh memory.  A short run's chunks, which the bridge sizes to the
+# hosts' log (with `log_traffic`, many of them), still make few row groups.
+SCRATCH_ROWS_PER_GROUP = 32_768
 
 
 class LogWriter:
@@ -361,8 +362,8 @@ class LogWriter:
     ``scratch=True`` writes a file that only cosim reads back (:data:`SCRATCH_OPTIONS`:
     faster to write and read, a little larger; moved into place without fsync, as the
     file made from it is the durable one); the values are the same.  Its row groups are
-    :data:`SCRATCH_ROWS_PER_GROUP` rows unless ``rows_per_group`` says otherwise (200,000 for
-    the final log): each append is then written at once.
+    :data:`SCRATCH_ROWS_PER_GROUP` rows or more, unless ``rows_per_group`` says otherwise
+    (200,000 for the final log).
     """
 
     def __init__(self, out_dir: Path, formats: Sequence[str] = ("parquet",), rows_per_group: int | None = None, *,
