@@ -5,8 +5,10 @@ Per host and step it makes only the calls that are needed (direct getters throug
 
 * getSpeed, getLeader (radar) and getDistance (odometer, the GPS distance to the next limit
   and the log's x): three reads;
-* getLaneID (edge and lane index, and the GPS lane) only on a step after which the lanes the
-  hosts were on do not list the same vehicles as before (`LaneWatch`: one call per lane);
+* getLaneID (edge and lane index, and the GPS lane): from 16 hosts on, only on a step after
+  which the lanes the hosts were on do not list the same vehicles as before (`LaneWatch`: one
+  call per lane otherwise); at every step for fewer hosts, on lanes with more than two vehicles
+  per host, and while a host is on no lane;
 * getNeighbors (the radar also sees a car entering the lane before its centre crosses)
   only on a lane that has a lane beside it on that side;
 * getSlope only on a network with elevation (its lane shapes have z);
