@@ -207,10 +207,10 @@ def _main_route(sc: Scenario) -> tuple[str, ...]:
     """The edges of the scenario's main route (for the speed spread on it), () when unknown."""
     if sc.ring is not None:
         return ()
-    from .road.networks import network
+    from .road.networks import network, network_size
 
     try:
-        return tuple(network(sc.network, sc.zones).main_route)
+        return tuple(network(sc.network, sc.zones, **network_size(sc)).main_route)
     except Exception:  # noqa: BLE001 - the metric is then left out, never the run
         return ()
 

@@ -52,3 +52,56 @@ def test_only_the_motorway_resizes(tmp_path):
     for name in ("onramp", "A10KW"):
         with pytest.raises(NetworkError, match="only motorway, ring can be resized"):
             networks.network(name, length=20_000.0, cache_dir=tmp_path)
+
+
+STRING = """
+[scenario]
+name = "long-string"
+network = "motorway"
+duration = 2.0
+log_traffic = "none"
+[hosts]
+count = 400
+speed = 20.0
+set_speed = 25.0
+gap = 35.0
+[lead]
+speed = 20.0
+gap = 35.0
+[variants.v]
+controller = "sumo-acc"
+"""
+
+
+@pytest.mark.sumo
+def test_a_string_longer_than_the_default_motorway_runs_on_a_motorway_table(tmp_path):
+    """400 hosts (15.9 km of string) do not fit the default 12 km motorway; with [motorway] length and
+    lanes the CLI runs them on a 20 km one-lane road, and the written scenario keeps the table."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    import pandas as pd
+
+    from cosim.road.networks import network_size
+    from cosim.scenario.model import load
+
+    root = Path(__file__).resolve().parents[1]
+    env = {**__import__("os").environ, "PYTHONPATH": str(root)}
+    short, long_ = tmp_path / "short.toml", tmp_path / "long.toml"
+    short.write_text(STRING)
+    long_.write_text(STRING + "[motorway]\nlength = 20000.0\nlanes = 1\n")
+    out = subprocess.run([sys.executable, "-m", "cosim", "validate", str(short)], capture_output=True, text=True, env=env)
+    assert out.returncode == 2 and "[motorway] length sets a longer one" in out.stderr
+    sc = load(long_)
+    assert network_size(sc) == {"length": 20000.0, "lanes": 1}
+    assert network_size(load(short)) == {}
+    out = subprocess.run([sys.executable, "-m", "cosim", "run", str(long_), "--no-plot", "--quiet", "--out",
+                          str(tmp_path / "out")], capture_output=True, text=True, env=env)
+    assert out.returncode == 0, out.stderr
+    df = pd.read_parquet(tmp_path / "out" / "log.parquet")
+    hosts = df[df.role == "host"]
+    # every host inserted (the front one 15.9 km along the road) and driving, all in the one lane
+    assert hosts.vehicle.nunique() == 400 and (hosts.lane == 0).all() and (hosts.v > 15.0).all()
+    assert set(hosts.edge) <= {"mw0", "mw1", "mw2", "mw3", ":n1_0", ":n2_0", ":n3_0"} and "mw3" in set(hosts.edge)
+    assert load(tmp_path / "out" / "scenario.toml").motorway == sc.motorway

@@ -28,6 +28,7 @@ import numpy as np
 
 MIN_ZONE_LENGTH = 1.0  # m, shorter zones are refused
 MAX_LANES = 8  # lanes of the largest own motorway or ring cosim builds (cosim.road.networks; a scenario bound)
+MAX_ROAD_LENGTH = 1_000_000.0  # m, the longest resizable road (1000 km; a string of 1000 hosts needs ~50 km)
 RING_DEFAULT_CIRCUMFERENCE = 230.0  # m, Sugiyama et al. (2008): 22 cars on a 230 m circuit
 _TOL = 1e-6  # m, zones closer than this do not overlap
 
@@ -124,5 +125,5 @@ def sumo_home() -> Path:
     return Path(home)
 
 
-__all__ = ["MAX_LANES", "MIN_ZONE_LENGTH", "NetworkError", "RING_DEFAULT_CIRCUMFERENCE", "SpeedZone", "ZoneLimits",
+__all__ = ["MAX_LANES", "MAX_ROAD_LENGTH", "MIN_ZONE_LENGTH", "NetworkError", "RING_DEFAULT_CIRCUMFERENCE", "SpeedZone", "ZoneLimits",
            "check_zones", "sumo_home"]

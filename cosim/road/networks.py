@@ -43,6 +43,7 @@ from ..resources import data_dir
 # modules, the fuzzer) and the tests.
 from . import (  # noqa: F401
     MAX_LANES,
+    MAX_ROAD_LENGTH,
     MIN_ZONE_LENGTH,
     RING_DEFAULT_CIRCUMFERENCE,
     NetworkError,
@@ -103,7 +104,7 @@ class _Spec:
     osm_net: str = "osm.net.xml"  # kind "osm": the net file's name in tools/game/<name>/
 
 
-MAX_LENGTH = 1_000_000.0  # m, the longest resizable road (1000 km; a string of 1000 hosts needs ~50 km)
+MAX_LENGTH = MAX_ROAD_LENGTH  # m, the longest resizable road (cosim.road)
 
 
 # The ramp route runs from the ramp to the end of the main carriageway: its tail is the tail of
@@ -146,6 +147,16 @@ def network(name: str, zones: Sequence[SpeedZone] = (), *, length: float | None 
     if (length is not None or lanes is not None) and not spec.resizable:
         raise NetworkError(f"{name}: only {', '.join(s.name for s in _SPECS if s.resizable)} can be resized")
     return _network(spec, zones, cache_dir, version=None, size=(length, lanes))
+
+
+def network_size(sc: Any) -> dict[str, Any]:
+    """The keyword arguments of :func:`network` for the scenario `sc` (a cosim.scenario.model.Scenario):
+    its ring's size ([ring]), or its motorway's ([motorway]); {} for a network of fixed size."""
+    if sc.ring is not None:
+        return {"length": sc.ring.circumference, "lanes": sc.ring.lanes}
+    if sc.motorway is not None:
+        return sc.motorway.size()
+    return {}
 
 
 def describe_all(*, cache_dir: Path | None = None) -> list[NetworkInfo]:

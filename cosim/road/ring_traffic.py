@@ -59,11 +59,6 @@ def vtypes_xml(ring: Any, host_lengths: Sequence[float]) -> str:
         vt(host_human_type(j), ln, "1,0,0") for j, ln in enumerate(host_lengths))
 
 
-def network_size(sc: Any) -> dict[str, Any]:
-    """The keyword arguments of cosim.road.networks.network for the scenario `sc` (its ring's size)."""
-    return {} if sc.ring is None else {"length": sc.ring.circumference, "lanes": sc.ring.lanes}
-
-
 def engage_step(sc: Any, variant: Any) -> int | None:
     """The step at which the hosts of `variant` engage: 0 off the ring or with ring.engage_at = 0,
     None when they never do (variant.human_hosts)."""
@@ -152,5 +147,5 @@ def markdown_table() -> str:
 
 
 __all__ = ["HUMAN_TYPE", "Placement", "engage_step", "host_human_type",
-           "host_slots", "human_attrs", "markdown_table", "network_size", "placements", "plan", "ring_info",
+           "host_slots", "human_attrs", "markdown_table", "placements", "plan", "ring_info",
            "start_distances", "vtypes_xml"]

@@ -35,8 +35,7 @@ from pathlib import Path
 
 from ..kinds import controller_kind
 from ..profiles import LeadProfile, Piecewise
-from ..road.networks import NetworkError, NetworkInfo, network
-from ..road.ring_traffic import network_size
+from ..road.networks import NetworkError, NetworkInfo, network, network_size
 from ..sumo import additional as addl
 from ..vehicle.params import preset
 from .model import Scenario, load
@@ -193,7 +192,8 @@ def _check_insertion(sc: Scenario, net: NetworkInfo, road: _Road, val: Validator
         if first > end:
             val.fail("hosts.count", f"the string of {h.count} hosts (gaps of {gap:.1f} m) is {span:.0f} m long "
                                     f"from hosts.depart_pos = {h.depart_pos:g} m and does not fit on the main route "
-                                    f"of {sc.network} ({end:.0f} m; variant {v.name})")
+                                    f"of {sc.network} ({end:.0f} m; variant {v.name})"
+                                    + ("; [motorway] length sets a longer one" if sc.network == "motorway" else ""))
         if sc.lead is not None:
             lead_front = first + sc.lead.gap_of(v) + sc.lead.length
             if lead_front > end:

@@ -34,7 +34,7 @@ from ..sensors.faults import FAULT_KINDS, FAULT_PARAMS, FaultSpec
 from ..sensors.radar import RADAR_MODELS, RadarParams
 from ..takeover import REACTION_TIME, TakeoverParams
 from ..timing import check_steps
-from ..road import MAX_LANES, MIN_ZONE_LENGTH, RING_DEFAULT_CIRCUMFERENCE, NetworkError, SpeedZone, sumo_home
+from ..road import MAX_LANES, MAX_ROAD_LENGTH, MIN_ZONE_LENGTH, RING_DEFAULT_CIRCUMFERENCE, NetworkError, SpeedZone, sumo_home
 from ..profiles import (TIME_UNITS, BrakePulse, Chirp, LeadProfile, Phase, Piecewise, Sinusoid, Step, Trace,
                         initial_speed, load_trace, onset)
 from ..sumo.additional import tunables_of
@@ -370,6 +370,13 @@ SCHEMA: dict[str, Key] = {
     }),
     "ring": Key("table", None, sub=_ring_keys(), doc="the ring road and its human cars (scenario.network = "
                 "\"ring\"; docs/ring.md)"),
+    "motorway": Key("table", None, doc="the size of cosim's own straight motorway (scenario.network = "
+                    "\"motorway\"; docs/strings.md): a long string fits in one lane", sub={
+        "length": Key("float", None, check=within(0, MAX_ROAD_LENGTH, "m", "1000 km, far more than a string of "
+                                                  "10,000 hosts needs"),
+                      unit="m", doc="length of its main route (default 12,000 m; its four edges keep equal shares)"),
+        "lanes": Key("int", None, check=int_range(1, MAX_LANES), doc="lanes of every edge (default 3)"),
+    }),
     "sumo": Key("table", {"extra_args": [], "lanechange_duration": 0.0, "neighbor_radar": True, "closed_lanes": []},
                 doc="SUMO options", sub={
         "extra_args": Key("list[str]", [], doc="more sumo command-line options"),
@@ -497,6 +504,18 @@ class Ring:
 
 
 @dataclass(frozen=True)
+class Motorway:
+    """[motorway]: the size of cosim's own motorway (cosim.road.networks.network; None: its default)."""
+
+    length: float | None  # m, the main route's length
+    lanes: int | None  # lanes of every edge
+
+    def size(self) -> dict[str, float | int]:
+        """The keyword arguments of cosim.road.networks.network that this table sets."""
+        return {k: v for k, v in (("length", self.length), ("lanes", self.lanes)) if v is not None}
+
+
+@dataclass(frozen=True)
 class CutIn:
     at: float
     gap: float
@@ -574,6 +593,7 @@ class Scenario:
     raw: dict[str, Any]  # the validated document, SI keys, defaults filled in
     warnings: tuple[ScenarioWarning, ...] = ()  # implausible values (stderr; summary.json "warnings")
     ring: Ring | None = None  # scenario.network = "ring": the ring and its human cars
+    motorway: Motorway | None = None  # [motorway]: the own motorway's size (scenario.network = "motorway")
     sensors: Sensors = Sensors()
     driver: TakeoverParams = TakeoverParams()
     penetration: Penetration | None = None  # traffic.penetration: hosts drawn from the demand
@@ -855,8 +875,11 @@ def from_dict(doc: dict[str, Any], path: Path) -> Scenario:
         lead = dataclasses.replace(lead, gap=p.standstill_gap + p.time_headway * lead.v0, gap_default=True)
     _plausibility(val, sc, hosts, lead, variants, doc)
     ring = _ring(val, d, doc, variants, before_end)
+    motorway = _motorway(val, d)
 
     raw = dict(d)
+    if motorway is None:
+        raw.pop("motorway", None)
     if ring is None:
         raw.pop("ring", None)
     else:
@@ -888,8 +911,20 @@ def from_dict(doc: dict[str, Any], path: Path) -> Scenario:
         seed=sc["seed"], log_traffic=sc["log_traffic"], log_every=sc["log_every"], warm_up=sc["warm_up"], hosts=typed_hosts, lead=lead,
         cut_ins=tuple(cut_ins), zones=tuple(zones), signs=tuple(signs), events=tuple(events),
         route_files=tuple(route_files), sumo=sumo, variants=variants, raw=raw, warnings=tuple(val.warnings),
-        ring=ring, sensors=sensors, driver=driver, penetration=penetration,
+        ring=ring, motorway=motorway, sensors=sensors, driver=driver, penetration=penetration,
     )
+
+
+def _motorway(val: Validator, d: dict) -> Motorway | None:
+    """[motorway], checked; None when absent or empty (the motorway's default size)."""
+    m = d["motorway"]
+    if m is None:
+        return None
+    if d["scenario"]["network"] != "motorway":
+        val.fail("motorway", "is only for scenario.network = \"motorway\" (this scenario's network is "
+                             f"{d['scenario']['network']!r})")
+    size = Motorway(m["length"], m["lanes"])
+    return size if size.size() else None
 
 
 def _ring(val: Validator, d: dict, doc: dict, variants: tuple[Variant, ...], before_end) -> Ring | None:

@@ -38,7 +38,7 @@ from ..events import HostFlags
 from ..hosts import Block, Group, HostStep, build_group, build_groups, group_kind, group_slices, radar_partners
 from ..logrows import CHUNK_ROWS, LogRows, Motion
 from ..road import ring_traffic
-from ..road.networks import NetworkInfo, network
+from ..road.networks import NetworkInfo, network, network_size
 from ..scenario.model import Scenario, Variant
 from ..sensing import measurements, sense
 from ..sensors import SensorSuite
@@ -151,7 +151,7 @@ class CoSimulation:
         self.sc = sc
         self.var = variant
         self.work_dir = Path(work_dir)
-        self.net = net if net is not None else network(sc.network, sc.zones, **ring_traffic.network_size(sc))
+        self.net = net if net is not None else network(sc.network, sc.zones, **network_size(sc))
         self.route = self.net.main_route
         self.dt = sc.step
         self._set_blocks(tuple(blocks) if blocks is not None else variant.blocks)
