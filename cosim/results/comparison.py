@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .rowgroups import by_value
+
 SPEEDING_MARGIN = 2.0 / 3.6  # m/s: "above the limit + 2 km/h" (issue 10)
 ZONE_GRACE = 1.0  # s: "once it is 1 s into a lower-limit zone" (issue 10), from its first row there
 
@@ -119,11 +121,9 @@ class TrafficMetrics:
         self.n_a += int(fa.sum())
         self.sum_j2 += float(np.dot(j[fj], j[fj]))
         self.n_j += int(fj.sum())
-        veh = np.asarray(columns["vehicle"], dtype=object)[idx]
         t = np.asarray(columns["t"], dtype=float)[idx]
         x = np.asarray(columns["x"], dtype=float)[idx]
-        for h in dict.fromkeys(veh.tolist()):  # a loop over the hosts, not the rows
-            rows = np.flatnonzero(veh == h)
+        for h, rows in by_value(columns["vehicle"], idx):  # a loop over the hosts, their rows found in one pass
             self.first.setdefault(h, (float(t[rows[0]]), float(x[rows[0]])))
             self.last[h] = (float(t[rows[-1]]), float(x[rows[-1]]))
             self.speeding_by[h] = self.speeding_by.get(h, 0) + int(np.count_nonzero(fast[rows]))

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from .arrow_numpy import flags, numeric, parquet_with_labels, strings
+from .rowgroups import by_value
 
 from ..control.modes import LABELS, Mode
 
@@ -56,13 +57,18 @@ def host_warnings(sc, variant, hosts: Sequence[str], rows: Mapping[str, np.ndarr
     t = np.asarray(rows.get("t", []), dtype=float)
     state = np.asarray(rows.get("state", [None] * len(veh)), dtype=object)
     fault = rows.get("fault")
+    if fault is not None:  # True where raised (None, NaN and False: not), once for every row
+        fault = np.asarray(fault)
+        if fault.dtype != bool:
+            fault = np.array([bool(x) if x is not None and x == x else False for x in fault.tolist()], dtype=bool)
     engages = not getattr(variant, "human_hosts", False) and (sc.ring is None or sc.ring.engage_at < sc.duration)
+    rows_of = dict(by_value(veh))  # each host's rows, in one pass (not a comparison of every row per host)
     for pos, h in enumerate(hosts):
         # SET switched off for good by the scenario: not engaging is what it asked for
         sets = sorted((e.t, e.value) for e in sc.events if e.kind == "set" and (e.host is None or e.host == pos))
         set_off = bool(sets) and not sets[-1][1]
-        m = veh == h
-        if not m.any():
+        m = rows_of.get(h)
+        if m is None:
             continue
         th, sh = t[m], state[m]
         seen = {s for s in sh if isinstance(s, str)}
@@ -73,10 +79,9 @@ def host_warnings(sc, variant, hosts: Sequence[str], rows: Mapping[str, np.ndarr
                                    f"(the results of this host are those of a car coasting, not of the controller)"})
         if fault is None:
             continue
-        fh = np.asarray(fault, dtype=object)[m]
-        on = np.array([bool(x) if x is not None and x == x else False for x in fh])
+        on = fault[m]
         rise = np.flatnonzero(on & ~np.concatenate(([False], on[:-1])))
-        wins = _windows(sc, pos)
+        wins = _windows(sc, pos) if rise.size else []
         for k in rise:
             tk = float(th[k])
             if any(a - 1e-9 <= tk <= b + 1e-9 for a, b in wins):
