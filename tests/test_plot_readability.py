@@ -130,3 +130,24 @@ def test_space_time_colour_bar_in_km_h(tmp_path, monkeypatch):
     v = df.loc[df["role"] != "traffic", "v"]
     lo, hi = bar[0].get_ylim()
     assert abs(lo - 3.6 * v.min()) < 0.5 and abs(hi - 3.6 * v.max()) < 0.5  # km/h, not m/s
+
+
+def test_a_long_string_draws_one_vehicle_in_k_and_says_so(tmp_path, monkeypatch):
+    """250 vehicles: every third one and the last are drawn (MAX_TRAJECTORIES = 100), and the
+    title says how many the string has and that one in three is drawn."""
+    from cosim.harness import Piecewise, run_string
+    from cosim.results import string_plots
+
+    df = run_string(lead=Piecewise(20.0), n_hosts=249, duration=3.0, plant="lag")  # the lead and 249 hosts
+    figs = []
+    monkeypatch.setattr(string_plots, "_save", lambda fig, path: figs.append(fig) or Path(path))
+    string_plots.plot_space_time(df, tmp_path / "st.png")
+    [fig] = figs
+    ax = fig.axes[0]
+    assert len(ax.collections) == len(range(0, 250, 3)) == 84  # positions 0, 3, ..., 249 (the last)
+    assert ax.get_title() == "space-time diagram (250 vehicles, one in 3 drawn)"
+    string_plots.plot_space_time(df, tmp_path / "st.png", title="run / v: space-time diagram")
+    assert figs[-1].axes[0].get_title() == "run / v: space-time diagram (250 vehicles, one in 3 drawn)"
+    figs.clear()
+    string_plots.plot_space_time(df[df.string_pos < 99], tmp_path / "short.png")  # the lead and 99 hosts: all
+    assert len(figs[0].axes[0].collections) == 100 and "drawn" not in figs[0].axes[0].get_title()

@@ -10,6 +10,8 @@ follows the file suffix (png, pdf, svg).
   vehicle, taken from the chain of gaps at the equilibrium time, so that the lines sit at
   their true spacing (up to the vehicle length, which the log does not hold:
   `vehicle_length`).  On a ring (`ring_length`) positions wrap and the lines break there.
+  Of a string of more than MAX_TRAJECTORIES vehicles, every k-th one (and the last) is drawn,
+  and the title says so.
 * :func:`plot_peak_deviation`: peak absolute speed deviation and peak spacing error against
   string position, for one or more runs (string_metrics dicts).
 * :func:`plot_gamma`: |Gamma| against frequency: measured points/curves (gamma_vs_frequency
@@ -32,6 +34,9 @@ KMH = 3.6  # (km/h)/(m/s): the colour bar in km/h, as the speed plots (figstyle.
 DPI = 120
 SPEED_CMAP = "turbo_r"  # slow = red, fast = blue: stop-and-go waves stand out
 MAX_POINTS_PER_LINE = 4000  # decimation of long runs in the space-time diagram
+# vehicles drawn at most in the space-time diagram: of a longer string every k-th one (and the
+# last), as a 6-inch axis shows no more lines apart; 1000 drawn took 9 s (ninth session)
+MAX_TRAJECTORIES = 100
 
 
 def _figure(width: float, height: float):
@@ -90,8 +95,13 @@ def plot_space_time(df, path, *, variant: str | None = None, title: str = "", ve
     ax = fig.subplots()
     stride = max(1, int(math.ceil(s.t.size / MAX_POINTS_PER_LINE)))
     t = s.t[::stride]
+    n = pos.shape[0]
+    every = max(1, int(math.ceil(n / MAX_TRAJECTORIES)))
+    drawn = list(range(0, n, every))
+    if drawn and drawn[-1] != n - 1:
+        drawn.append(n - 1)
     coll = None
-    for i in range(pos.shape[0]):
+    for i in drawn:
         p, v = pos[i, ::stride], s.v[i, ::stride]
         seg = np.stack([np.column_stack([t[:-1], p[:-1]]), np.column_stack([t[1:], p[1:]])], axis=1)
         keep = np.isfinite(seg).all(axis=(1, 2))
@@ -111,7 +121,10 @@ def plot_space_time(df, path, *, variant: str | None = None, title: str = "", ve
     if coll is not None:
         cb = fig.colorbar(coll, ax=ax)
         cb.set_label("speed [km/h]")
-    ax.set_title(title or f"space-time diagram ({len(s.vehicles)} vehicles)")
+    if every == 1:
+        ax.set_title(title or f"space-time diagram ({len(s.vehicles)} vehicles)")
+    else:  # a caller's title too says that not every vehicle is drawn
+        ax.set_title(f"{title or 'space-time diagram'} ({len(s.vehicles)} vehicles, one in {every} drawn)")
     return _save(fig, path)
 
 
