@@ -73,20 +73,26 @@ CLOCKS = {"wall": time.perf_counter, "cpu": time.process_time, "thread": time.th
 # ----------------------------------------------------------------------------- single runs (child processes)
 
 
+def _as_a_worker() -> None:
+    """Import what a worker has imported before it starts (its parent did, before the fork)."""
+    import importlib
+
+    from cosim.runner import WORKER_MODULES
+
+    for m in WORKER_MODULES:
+        importlib.import_module(m)
+
+
 def one_cosim(controller: str, n: int, steps: int) -> dict:
     """One bridge run of a string on the long motorway, in this process: wall s, peak RSS."""
     import resource
 
-    import importlib
-
     from cosim.results.writer import LogWriter
-    from cosim.runner import WORKER_MODULES
     from cosim.scenario.model import load
     from cosim.sumo.bridge import CoSimulation, SumoSession, sumo_args
     from cosim.road.networks import network
 
-    for m in WORKER_MODULES:  # what a worker has imported before it starts (its parent did, before the fork)
-        importlib.import_module(m)
+    _as_a_worker()
     with tempfile.TemporaryDirectory() as d:
         f = Path(d) / "s.toml"
         f.write_text(STRING_TOML.format(n=n, duration=steps * 0.1, controller=controller))
@@ -178,12 +184,7 @@ def bench_n1(clock: str = "wall") -> list[tuple]:
                 spent[key] += now() - t
         return wrapper
 
-    import importlib
-
-    from cosim.runner import WORKER_MODULES
-
-    for m in WORKER_MODULES:  # what a worker has imported before it starts
-        importlib.import_module(m)
+    _as_a_worker()
     sc = load(ROOT / "scenarios" / "paper_fig5.toml")
     # the kernels loaded first (before the timers go in), as `cosim run` does in its parent before
     # the workers start (cosim.prewarm.warm_kernels); reported apart: a one-off per process

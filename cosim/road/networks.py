@@ -104,9 +104,6 @@ class _Spec:
     osm_net: str = "osm.net.xml"  # kind "osm": the net file's name in tools/game/<name>/
 
 
-MAX_LENGTH = MAX_ROAD_LENGTH  # m, the longest resizable road (cosim.road)
-
-
 # The ramp route runs from the ramp to the end of the main carriageway: its tail is the tail of
 # main_route, so a vehicle can be given it as is.
 _SPECS: tuple[_Spec, ...] = (
@@ -450,8 +447,8 @@ def _resized(name: str, nod_text: str, edg_text: str, length: float | None,
     nodes_root, edges_root = _parse_xml(nod_text), _parse_xml(edg_text)
     notes = []
     if length is not None:
-        if not (isinstance(length, (int, float)) and math.isfinite(length) and 0 < length <= MAX_LENGTH):
-            raise NetworkError(f"{name}: length must be > 0 and <= {MAX_LENGTH:g} m, not {length!r}")
+        if not (isinstance(length, (int, float)) and math.isfinite(length) and 0 < length <= MAX_ROAD_LENGTH):
+            raise NetworkError(f"{name}: length must be > 0 and <= {MAX_ROAD_LENGTH:g} m, not {length!r}")
         nodes = list(nodes_root.iter("node"))
         xs = [float(n.get("x")) for n in nodes]
         x0, base = min(xs), max(xs) - min(xs)
