@@ -5,14 +5,15 @@ instead of loading it again: the compiled kernels the variants call, and libsumo
     warm_kernels(sc, ["acc", "edacc"])  # every kernel those variants call, loaded in this process
 
 The kernels are loaded by stepping the SUMO-free harness twice with one host of every distinct
-block (:func:`warm_kernels`).  Two of numba's first-use costs are cut on the way, both measured on
+block (:func:`warm_kernels`).  Three of numba's first-use costs are cut on the way, all measured on
 the 2-core machine (benchmarks/README.md):
 
 * its BLAS probe, which imports scipy.linalg (:func:`_scipy_deferred`);
 * the full refresh of its compiler registries before it loads a cached kernel
-  (:func:`_cache_loads_without_refresh`).
+  (:func:`_cache_loads_without_refresh`);
+* numpy.ma, imported to ask whether an argument is a masked array (:func:`_no_masked_arrays_yet`).
 
-Both apply only inside the warm-up: anything numba compiles, there or later, is compiled as
+All apply only inside the warm-up: anything numba compiles, there or later, is compiled as
 numba always does.
 """
 
@@ -39,7 +40,7 @@ def warm_kernels(sc: Scenario, names: Sequence[str]) -> None:
 
     if not COMPILED_DEFAULT:
         return
-    with _cache_loads_without_refresh():
+    with _cache_loads_without_refresh(), _no_masked_arrays_yet():
         try:
             with _scipy_deferred():
                 _warm(sc, names)
@@ -151,6 +152,53 @@ def _scipy_deferred():
             import importlib.util
 
             arraymath._HAVE_BLAS = importlib.util.find_spec("scipy") is not None
+
+
+class _NotAMaskedArray:
+    """A class without instances (none is ever made): ``isinstance(x, _NotAMaskedArray)`` is False."""
+
+
+class _MaskedArraysNotLoaded:
+    """What ``numpy.ma`` is inside :func:`_no_masked_arrays_yet`: its ``MaskedArray`` is a class of
+    which nothing is an instance while the real numpy.ma is not imported; any other attribute (or
+    ``MaskedArray`` once numpy.ma is imported) comes from the real module, imported then."""
+
+    def __getattr__(self, name: str):
+        real = sys.modules.get("numpy.ma")
+        if name == "MaskedArray" and real is None:
+            return _NotAMaskedArray
+        if real is None:
+            import importlib
+
+            real = importlib.import_module("numpy.ma")  # (sets numpy.ma to the real module too)
+        return getattr(real, name)
+
+
+@contextmanager
+def _no_masked_arrays_yet():
+    """Inside the block, asking ``isinstance(x, np.ma.MaskedArray)`` does not import numpy.ma.
+
+    Before numba types an array argument (at the first call of a kernel, in the warm-up) it asks
+    ``isinstance(val, np.ma.MaskedArray)``, and numpy's lazy ``np.ma`` imports numpy.ma, numpy.ma.core
+    and numpy.ma.extras for that: 0.01 s of the parent's start-up (tenth session), in a run that imports numpy.ma
+    for nothing else (``--no-plot``: matplotlib imports it when it plots).  While numpy.ma is not
+    imported no masked array exists (its class is defined there), so the answer is False, and inside
+    the block ``np.ma.MaskedArray`` is a class of which nothing is an instance.  Anything else of
+    ``np.ma``, or anyone importing numpy.ma, gets the real module, which from then on answers.
+    Afterwards ``np.ma`` is numpy's own again.  Nothing changes where numpy.ma is imported already or
+    numpy has no lazy ``ma`` (an older numpy imports it with numpy)."""
+    import numpy as np
+
+    if "numpy.ma" in sys.modules or "ma" in vars(np):
+        yield
+        return
+    stand_in = _MaskedArraysNotLoaded()
+    np.ma = stand_in
+    try:
+        yield
+    finally:
+        if vars(np).get("ma") is stand_in:
+            del np.ma
 
 
 def _warm(sc: Scenario, names: Sequence[str]) -> None:

@@ -133,3 +133,54 @@ def test_the_parent_preloads_libsumo_without_importing_it(tmp_path):
                          timeout=120)
     assert out.returncode == 0, out.stderr[-3000:]
     assert out.stdout.split() == ["False", "1", "True", "True"], out.stdout + out.stderr
+
+
+MASKED = r"""
+import sys
+import numpy as np
+from cosim.prewarm import _no_masked_arrays_yet
+
+with _no_masked_arrays_yet():
+    held = np.ma  # the stand-in, as a module doing `from numpy import ma` here would keep it
+    plain = isinstance(np.zeros(2), held.MaskedArray)  # numba's question: no masked array exists yet
+    before = "numpy.ma" in sys.modules
+    m = held.masked_array([1.0, 2.0], mask=[False, True])  # anything else of np.ma: the real module
+    after = "numpy.ma" in sys.modules
+    masked = isinstance(m, held.MaskedArray)  # and from then on its real class
+print(plain, before, after, masked, np.ma is sys.modules["numpy.ma"])
+"""
+
+AFTER_WARM = r"""
+import sys
+import numba
+import numpy as np
+from numba.core.errors import NumbaTypeError
+from cosim.scenario.model import load
+from cosim import prewarm
+
+sc = load(sys.argv[1])
+prewarm.warm_kernels(sc, [v.name for v in sc.variants])
+print("numpy.ma" in sys.modules, "ma" in vars(np))
+first = numba.njit(lambda x: x[0])
+try:  # numba still refuses a masked array, as without the warm-up
+    first(np.ma.masked_array([1.0, 2.0]))
+    print("accepted")
+except NumbaTypeError as e:
+    print("MaskedArray" in str(e), np.ma is sys.modules["numpy.ma"])
+"""
+
+
+def test_np_ma_is_a_stand_in_only_while_numpy_ma_is_not_imported(tmp_path):
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    out = subprocess.run([sys.executable, "-c", MASKED], capture_output=True, text=True, env=env, cwd=tmp_path,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert out.stdout.split() == ["False", "False", "True", "True", "True"], out.stdout
+
+
+def test_the_warm_up_leaves_numpy_ma_unimported_and_np_ma_numpy_s_own(tmp_path):
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    out = subprocess.run([sys.executable, "-c", AFTER_WARM, str(ROOT / "scenarios" / "paper_fig5.toml")],
+                         capture_output=True, text=True, env=env, cwd=tmp_path, timeout=300)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert out.stdout.split() == ["False", "False", "True", "True"], out.stdout
