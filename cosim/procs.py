@@ -278,16 +278,26 @@ def run_tasks(tasks: Sequence[Task], jobs: int, *, stop: StopSignals, method: st
     start (fork: by this process; forkserver: by the server).  `warm`: with fork, called once
     before the first worker starts, so that what it loads (compiled kernels) is inherited by
     every worker instead of loaded again in each."""
-    method = method or start_method(preload)
-    if method == "fork" and warm is not None and tasks:
-        warm()
-    # fork: what the parent holds now moves to the collector's permanent generation, so that a
-    # worker's collections never walk (and write, copying every page on write) the inherited objects:
-    # one full collection in each Fig. 5 worker copied about 2,300 pages, 9 MB (fifth session)
-    # (not when the caller has frozen objects itself: unfreeze would release theirs too)
-    frozen = method == "fork" and bool(tasks) and gc.get_freeze_count() == 0
-    if frozen:
-        gc.freeze()
+    # the start-up (the workers' modules, the kernels) with the collector off: what it makes lives as
+    # long as the process, and collecting it cost the parent of a Fig. 5 run 0.03 s (80 collections, a
+    # full one among them; tenth session).  On again, as it was, once those objects are frozen: the
+    # Python docs' recipe for a fork (gc.freeze: disable early, freeze before the fork)
+    collecting = gc.isenabled()
+    gc.disable()
+    try:
+        method = method or start_method(preload)
+        if method == "fork" and warm is not None and tasks:
+            warm()
+        # fork: what the parent holds now moves to the collector's permanent generation, so that a
+        # worker's collections never walk (and write, copying every page on write) the inherited objects:
+        # one full collection in each Fig. 5 worker copied about 2,300 pages, 9 MB (fifth session)
+        # (not when the caller has frozen objects itself: unfreeze would release theirs too)
+        frozen = method == "fork" and bool(tasks) and gc.get_freeze_count() == 0
+        if frozen:
+            gc.freeze()
+    finally:
+        if collecting:
+            gc.enable()
     ctx = mp.get_context(method)
     if method == "forkserver" and preload:
         ctx.set_forkserver_preload(list(preload))

@@ -251,7 +251,8 @@ print([o["complete"] for o in outs], [o["summary"]["warnings"]["count"] for o in
 
 
 def test_the_parent_stays_light_and_leaves_no_helper_process(tmp_path):
-    # issue 6: without plots the parent imports neither pandas nor matplotlib, never libsumo, and on
+    # issue 6: without plots the parent imports neither pandas nor matplotlib (nor numpy.ma, which numba's
+    # first call would import: cosim.prewarm._no_masked_arrays_yet), never libsumo, and on
     # cosim's own motorway none of the OSM networks' machinery (cosim.road.osm: 12 ms of imports), nor
     # sumolib (the checks read the network with the standard library: 0.03 s);
     # issue 9: no manager, resource tracker or worker outlives the run
@@ -267,9 +268,37 @@ def ppid(d):
     except OSError:
         return None
 kids = [d for d in os.listdir("/proc") if d.isdigit() and ppid(d) == str(os.getpid())]
-print(rc, sorted(m for m in ("pandas", "matplotlib", "libsumo", "sumolib", "cosim.road.osm") if m in sys.modules), kids)
+print(rc, sorted(m for m in ("pandas", "matplotlib", "libsumo", "sumolib", "cosim.road.osm", "numpy.ma") if m in sys.modules), kids)
 """
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, env=_env(),
                        timeout=300)
     assert r.stdout.split("\n")[0] == "0 [] []", r.stdout + r.stderr
     no_temporaries(tmp_path)
+
+
+GC_STATES = r"""
+import gc, json, sys
+from cosim.procs import StopSignals, Task, run_tasks
+
+def state(progress=None):
+    return [gc.isenabled(), gc.get_freeze_count() > 0]
+
+if sys.argv[1] == "off":
+    gc.disable()
+warm = []
+with StopSignals() as stop:
+    done = run_tasks([Task("a", state)], 1, stop=stop, method="fork", warm=lambda: warm.append(gc.isenabled()))
+print(json.dumps({"warm": warm, "worker": done.results["a"].value, "after": [gc.isenabled(), gc.get_freeze_count()]}))
+"""
+
+
+@pytest.mark.parametrize("collector", ["on", "off"])
+def test_the_start_up_runs_without_the_collector_and_leaves_it_as_it_was(collector):
+    # cosim.procs.run_tasks: the workers' modules and the kernels load with the collector off (the
+    # Python docs' recipe for fork: disable early, freeze before the fork); the worker starts with
+    # the parent's objects frozen and the collector as the caller had it, and so does the parent after
+    r = subprocess.run([sys.executable, "-c", GC_STATES, collector], capture_output=True, text=True, env=_env(),
+                       timeout=120)
+    assert r.returncode == 0, r.stderr[-3000:]
+    on = collector == "on"
+    assert json.loads(r.stdout) == {"warm": [False], "worker": [on, True], "after": [on, 0]}, r.stdout
