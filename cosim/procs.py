@@ -6,7 +6,8 @@ never outliving the parent.
     done.results["acc"].value, done.signal
 
 `fn` runs in the worker as ``fn(*args, progress=report)`` and returns a picklable dict;
-``report(k, n)`` sends progress to the parent, which calls ``on_progress(key, k, n)``.
+``report(k, n)`` sends progress to the parent, which calls ``on_progress(key, k, n)``.  Without
+`on_progress` the worker gets ``progress=None``, and sends nothing: no message wakes the parent.
 
 **Start method.**  Measured with benchmarks/bench_startup.py: `cosim run` of Fig. 5 cut to 1 s
 (10 steps, both variants, no plots), 9 repeats interleaved, on the project's 2-core machine
@@ -216,7 +217,7 @@ def _set_blocked(blocked: bool) -> None:
         signal.pthread_sigmask(signal.SIG_BLOCK if blocked else signal.SIG_UNBLOCK, STOP_SIGNALS)
 
 
-def _worker_main(conn, task: Task, parent_pid: int | None, close_fds: Sequence[int]) -> None:
+def _worker_main(conn, task: Task, parent_pid: int | None, close_fds: Sequence[int], report: bool = True) -> None:
     # The stop signals arrive blocked (run_tasks blocks them around the start, and the mask
     # survives fork and exec): one sent while this process started waits until the handlers
     # below are set, and then stops the task like any other.
@@ -240,7 +241,7 @@ def _worker_main(conn, task: Task, parent_pid: int | None, close_fds: Sequence[i
     try:
         try:
             _set_blocked(False)
-            msg = ("result", task.fn(*task.args, progress=progress))
+            msg = ("result", task.fn(*task.args, progress=progress if report else None))
         except KeyboardInterrupt:
             msg = ("error", "interrupted", "", True)
         except BaseException as e:  # noqa: BLE001 - reported to the parent, which records it
@@ -328,7 +329,7 @@ def run_tasks(tasks: Sequence[Task], jobs: int, *, stop: StopSignals, method: st
                 reader, writer = ctx.Pipe(duplex=False)
                 inherited = [r.fileno() for _, r in live.values()] + [reader.fileno()] if method == "fork" else []
                 parent = None if method == "forkserver" else os.getpid()
-                p = ctx.Process(target=_worker_main, args=(writer, task, parent, inherited),
+                p = ctx.Process(target=_worker_main, args=(writer, task, parent, inherited, on_progress is not None),
                                 name=f"cosim-{task.key}")
                 blocking = stop.active
                 if blocking:  # until the worker is registered for forwarding (see _worker_main)

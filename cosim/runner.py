@@ -300,7 +300,9 @@ def _run_variants(sc: Scenario, names: list[str], output: Output, *, gui: bool, 
     tasks = [Task(v, run_variant_to_parquet, (sc, v, str(parts / v), gui),
                   orphan_cleanup=(str(parts / v), str(parts), str(output.work))) for v in names]
     try:
-        return run_tasks(tasks, jobs, stop=stop, preload=WORKER_MODULES, on_progress=prog.update,
+        # quiet: no progress line, so the workers send none (a hundred messages each, every one waking
+        # the parent on a core the workers step on)
+        return run_tasks(tasks, jobs, stop=stop, preload=WORKER_MODULES, on_progress=None if quiet else prog.update,
                          warm=lambda: warm_parent(sc, names, gui))
     finally:
         prog.close()

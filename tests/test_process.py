@@ -302,3 +302,51 @@ def test_the_start_up_runs_without_the_collector_and_leaves_it_as_it_was(collect
     assert r.returncode == 0, r.stderr[-3000:]
     on = collector == "on"
     assert json.loads(r.stdout) == {"warm": [False], "worker": [on, True], "after": [on, 0]}, r.stdout
+
+
+PROGRESS = r"""
+import json
+from cosim.procs import StopSignals, Task, run_tasks
+
+def count(progress=None):
+    if progress is not None:
+        for k in range(5):
+            progress(k, 5)
+    return progress is None
+
+seen = []
+with StopSignals() as stop:
+    quiet = run_tasks([Task("a", count)], 1, stop=stop, method="fork")
+    loud = run_tasks([Task("b", count)], 1, stop=stop, method="fork", on_progress=lambda *m: seen.append(list(m)))
+print(json.dumps({"quiet": quiet.results["a"].value, "loud": loud.results["b"].value, "seen": seen}))
+"""
+
+
+def test_without_a_progress_callback_the_worker_reports_nothing():
+    # cosim.procs.run_tasks: without on_progress (a --quiet run) the task gets progress=None and sends
+    # no message (none wakes the parent); with it, every report reaches the callback
+    r = subprocess.run([sys.executable, "-c", PROGRESS], capture_output=True, text=True, env=_env(), timeout=120)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert json.loads(r.stdout) == {"quiet": True, "loud": False, "seen": [["b", k, 5] for k in range(5)]}, r.stdout
+
+
+@pytest.mark.parametrize("quiet", [True, False])
+def test_a_quiet_run_asks_its_workers_for_no_progress(quiet, tmp_path, monkeypatch):
+    # cosim.runner._run_variants: --quiet prints no progress line, so run_tasks gets no callback (and
+    # its workers send no message); otherwise the progress line's update
+    from types import SimpleNamespace
+
+    from cosim import runner
+    from cosim.procs import Done
+    from cosim.scenario.model import load
+
+    seen = {}
+
+    def fake_run_tasks(tasks, jobs, **kw):
+        seen.update(kw)
+        return Done()
+
+    monkeypatch.setattr(runner, "run_tasks", fake_run_tasks)
+    sc = load(ROOT / "scenarios" / "paper_fig5.toml")
+    runner._run_variants(sc, ["acc"], SimpleNamespace(work=tmp_path), gui=False, jobs=1, quiet=quiet, stop=None)
+    assert (seen["on_progress"] is None) == quiet
