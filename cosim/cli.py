@@ -339,24 +339,27 @@ def entry() -> None:
     took 0.13-0.18 s of each run's wall time (benchmarks/README.md, fourth session), after every
     result was written and closed.  The atexit handlers still run, and stdout and stderr are
     flushed; only the module teardown and the final garbage collection are skipped.  The coverage
-    package is not imported, nor PyYAML by numba's config (below)."""
+    package is not imported, nor PyYAML by numba's config, nor cloudpickle by pyarrow (below)."""
     import atexit
     import os
+
+    from .refuse import RefuseImport
 
     if "coverage" not in sys.modules:  # not run under a coverage measurement (it has imported coverage)
         # where coverage is installed (a developer's environment; cosim does not depend on it), numba's
         # import loads it to report compiled lines to a running measurement: 0.04 s of every run, measured
-        from .refuse import RefuseImport
-
         sys.meta_path.insert(0, RefuseImport("coverage", "(not loaded by the cosim command)"))
     if not os.path.isfile(".numba_config.yaml"):
         # numba's config imports PyYAML (installed with dask) only to read that file from the working
         # folder, where there is none: 0.01 s of every run.  Refused during that import alone (dask and
         # everything after import yaml as usual); with the file there numba reads it as before
-        from .refuse import RefuseImport
-
         sys.meta_path.insert(0, RefuseImport("yaml", "(numba finds no .numba_config.yaml here)",
                                              during="numba.core.config"))
+    # pyarrow pickles with cloudpickle where it is installed (with dask) and with the standard pickle
+    # otherwise; cosim pickles nothing with pyarrow, and cloudpickle's import cost 0.007 s of every run.
+    # Refused during pyarrow's own import alone: the sweep's Dask executor imports it as usual
+    sys.meta_path.insert(0, RefuseImport("cloudpickle", "(pyarrow takes the standard pickle in the cosim command)",
+                                         during="pyarrow.lib"))
     try:
         rc = main()
     except BrokenPipeError:  # stdout's reader left (cosim scenarios | head): say nothing more there
