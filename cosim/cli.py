@@ -339,7 +339,8 @@ def entry() -> None:
     took 0.13-0.18 s of each run's wall time (benchmarks/README.md, fourth session), after every
     result was written and closed.  The atexit handlers still run, and stdout and stderr are
     flushed; only the module teardown and the final garbage collection are skipped.  The coverage
-    package is not imported, nor PyYAML by numba's config, nor cloudpickle by pyarrow (below)."""
+    package is not imported, nor PyYAML by numba's config, nor SciPy by numba's version check, nor
+    cloudpickle by pyarrow (below)."""
     import atexit
     import os
 
@@ -355,6 +356,10 @@ def entry() -> None:
         # everything after import yaml as usual); with the file there numba reads it as before
         sys.meta_path.insert(0, RefuseImport("yaml", "(numba finds no .numba_config.yaml here)",
                                              during="numba.core.config"))
+    # numba's import loads SciPy (installed with the tests) only to check that it is 1.0 or later: 0.01 s
+    # of every run.  Refused during that import alone; numba imports scipy.linalg itself where it needs it
+    sys.meta_path.insert(0, RefuseImport("scipy", "(numba's version check of it is skipped in the cosim command)",
+                                         during="numba"))
     # pyarrow pickles with cloudpickle where it is installed (with dask) and with the standard pickle
     # otherwise; cosim pickles nothing with pyarrow, and cloudpickle's import cost 0.007 s of every run.
     # Refused during pyarrow's own import alone: the sweep's Dask executor imports it as usual

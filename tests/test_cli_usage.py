@@ -201,3 +201,19 @@ def test_pyarrow_pickles_with_the_standard_pickle_in_the_cosim_command(tmp_path)
             "cli.entry()\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=ENV, timeout=300)
     assert r.returncode == 0 and r.stdout.splitlines()[-1].split() == ["pickle", "False"], r.stdout + r.stderr
+
+
+@pytest.mark.skipif(importlib.util.find_spec("scipy") is None, reason="SciPy is not installed here")
+def test_numba_s_import_does_not_load_scipy_in_the_cosim_command(tmp_path):
+    # cosim.cli.entry: numba's import loads SciPy only to check its version; the command refuses that one
+    # import (0.01 s of every run), and scipy imports as usual afterwards
+    code = (VALIDATE_WITH_NUMBA +
+            "def report():\n"
+            "    before = 'scipy' in sys.modules\n"
+            "    import scipy  # noqa: F401\n"
+            "    print(before, 'numba' in sys.modules, flush=True)\n"
+            "atexit.register(report)\n"
+            "sys.argv = ['cosim', 'validate', 'paper_fig5']\n"
+            "cli.entry()\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=ENV, timeout=300)
+    assert r.returncode == 0 and r.stdout.splitlines()[-1].split() == ["False", "True"], r.stdout + r.stderr
