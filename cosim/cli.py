@@ -97,13 +97,11 @@ def gui_problem(env=None, platform: str | None = None, home: Path | None = None)
     return None
 
 
-def cmd_run(a) -> int:
-    from .outdir import OutputError
-    from .runner import RunIOError, run_scenario
-
-    path = _scenario_file(a.scenario)
+def _prepare_run(a):
+    """`cosim run`'s checks: (scenario, results folder, formats), or the exit code of a bad argument."""
     from .outdir import out_problem
 
+    path = _scenario_file(a.scenario)
     problem = out_problem(a.out)
     if problem is not None:
         return _err(f"{problem[0]}: --out: {problem[1]}")
@@ -127,6 +125,22 @@ def cmd_run(a) -> int:
     if problem is not None:  # the default results/<name>/ below a working directory that is not UTF-8
         return _err(f"{problem[0]}: --out: {problem[1]}")
     formats = {"parquet": ("parquet",), "csv": ("csv",), "both": ("parquet", "csv")}[a.format]
+    return sc, out, formats
+
+
+def cmd_run(a) -> int:
+    from .stepgc import start_up
+
+    # the runner's imports and the scenario's checks without the collector (cosim.stepgc.start_up): what
+    # they make lives as long as the run
+    with start_up():
+        from .outdir import OutputError
+        from .runner import RunIOError, run_scenario
+
+        ready = _prepare_run(a)
+    if isinstance(ready, int):
+        return ready
+    sc, out, formats = ready
     try:
         r = run_scenario(sc, out, overwrite=a.overwrite, variants=a.variant, formats=formats, plot=a.plot,
                          quiet=a.quiet, gui=a.gui, jobs=a.jobs)

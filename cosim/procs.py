@@ -66,6 +66,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from multiprocessing import connection as mp_connection
 
+from .stepgc import start_up
+
 GRACE = 10.0  # s a stopped worker gets before it is killed
 WATCH_PERIOD = 0.5  # s between two checks of the watchdog thread
 HARD_EXIT_AFTER = 10.0  # s after its parent died: a worker stuck in C code exits anyway
@@ -279,26 +281,18 @@ def run_tasks(tasks: Sequence[Task], jobs: int, *, stop: StopSignals, method: st
     start (fork: by this process; forkserver: by the server).  `warm`: with fork, called once
     before the first worker starts, so that what it loads (compiled kernels) is inherited by
     every worker instead of loaded again in each."""
-    # the start-up (the workers' modules, the kernels) with the collector off: what it makes lives as
-    # long as the process, and collecting it cost the parent of a Fig. 5 run 0.03 s (80 collections, a
-    # full one among them; tenth session).  On again, as it was, once those objects are frozen: the
-    # Python docs' recipe for a fork (gc.freeze: disable early, freeze before the fork)
-    collecting = gc.isenabled()
-    gc.disable()
-    try:
+    # The start-up (the workers' modules, the kernels) with the collector off, and what it made frozen
+    # at its end (cosim.stepgc.start_up): it lives as long as the process, and collecting it cost the
+    # parent of a Fig. 5 run 0.03 s (80 collections, a full one among them; tenth session).  Frozen,
+    # the parent's objects are also never walked (and written, copying every page on write) by a
+    # forked worker's collections: one full collection in each Fig. 5 worker copied about 2,300 pages,
+    # 9 MB (fifth session).  They are released at the end only if the caller had frozen nothing itself
+    # (unfreeze would release theirs too; the cosim command freezes its own start-up: cosim.cli.cmd_run).
+    unfreeze = gc.get_freeze_count() == 0
+    with start_up():
         method = method or start_method(preload)
         if method == "fork" and warm is not None and tasks:
             warm()
-        # fork: what the parent holds now moves to the collector's permanent generation, so that a
-        # worker's collections never walk (and write, copying every page on write) the inherited objects:
-        # one full collection in each Fig. 5 worker copied about 2,300 pages, 9 MB (fifth session)
-        # (not when the caller has frozen objects itself: unfreeze would release theirs too)
-        frozen = method == "fork" and bool(tasks) and gc.get_freeze_count() == 0
-        if frozen:
-            gc.freeze()
-    finally:
-        if collecting:
-            gc.enable()
     ctx = mp.get_context(method)
     if method == "forkserver" and preload:
         ctx.set_forkserver_preload(list(preload))
@@ -371,7 +365,7 @@ def run_tasks(tasks: Sequence[Task], jobs: int, *, stop: StopSignals, method: st
             p.join()
             reader.close()
             stop.workers.pop(key, None)
-        if frozen:
+        if unfreeze:
             gc.unfreeze()  # the parent's objects are the collector's again (the workers are gone)
     done.signal = stop.signum
     return done

@@ -1,4 +1,5 @@
-"""Python's cyclic garbage collector paused over a step loop (the SUMO bridge, the harness).
+"""Python's cyclic garbage collector paused over a step loop (the SUMO bridge, the harness), and
+over a start-up (:func:`start_up`).
 
 A step allocates thousands of small tracked objects (the tuples libsumo returns, one per
 host and call; lists; dataclasses), and with the collector on, these set off two to three
@@ -15,6 +16,7 @@ restored, as it was, when the block ends (an error included).  Pure Python.
 from __future__ import annotations
 
 import gc
+from contextlib import contextmanager
 
 
 class StepGC:
@@ -50,4 +52,26 @@ def paused_gc(fn):
     return wrapper
 
 
-__all__ = ["StepGC", "paused_gc"]
+@contextmanager
+def start_up():
+    """``with start_up(): ...``: the collector off inside, and everything tracked frozen at the end
+    (``gc.freeze``: no later collection walks it); then the collector is as it was.
+
+    For a start-up whose objects live as long as the process: imports, a scenario's checks, the
+    compiled kernels.  Collecting them only costs time: the cosim command's parent spent 0.04 s of a
+    Fig. 5 run in about 150 collections, one a full one, before its workers started (tenth session;
+    cosim.cli.cmd_run, cosim.procs.run_tasks).  Frozen, they are also never walked by a forked
+    worker's collections (each walk writes to every object's header, and so copies its page).  This
+    is the Python docs' recipe for a process that forks (gc.freeze): disable early, freeze before the
+    fork.  ``gc.unfreeze()`` gives them back to the collector."""
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        gc.freeze()
+        if was_enabled:
+            gc.enable()
+
+
+__all__ = ["StepGC", "paused_gc", "start_up"]

@@ -285,23 +285,27 @@ def state(progress=None):
 
 if sys.argv[1] == "off":
     gc.disable()
+if sys.argv[2] == "frozen":  # the caller froze objects itself (as the cosim command does)
+    gc.freeze()
 warm = []
 with StopSignals() as stop:
     done = run_tasks([Task("a", state)], 1, stop=stop, method="fork", warm=lambda: warm.append(gc.isenabled()))
-print(json.dumps({"warm": warm, "worker": done.results["a"].value, "after": [gc.isenabled(), gc.get_freeze_count()]}))
+print(json.dumps({"warm": warm, "worker": done.results["a"].value, "after": [gc.isenabled(), gc.get_freeze_count() > 0]}))
 """
 
 
+@pytest.mark.parametrize("frozen", ["frozen", "none"])
 @pytest.mark.parametrize("collector", ["on", "off"])
-def test_the_start_up_runs_without_the_collector_and_leaves_it_as_it_was(collector):
+def test_the_start_up_runs_without_the_collector_and_leaves_it_as_it_was(collector, frozen):
     # cosim.procs.run_tasks: the workers' modules and the kernels load with the collector off (the
     # Python docs' recipe for fork: disable early, freeze before the fork); the worker starts with
-    # the parent's objects frozen and the collector as the caller had it, and so does the parent after
-    r = subprocess.run([sys.executable, "-c", GC_STATES, collector], capture_output=True, text=True, env=_env(),
-                       timeout=120)
+    # the parent's objects frozen and the collector as the caller had it, and so does the parent after,
+    # its objects given back to the collector unless it had frozen some itself
+    r = subprocess.run([sys.executable, "-c", GC_STATES, collector, frozen], capture_output=True, text=True,
+                       env=_env(), timeout=120)
     assert r.returncode == 0, r.stderr[-3000:]
     on = collector == "on"
-    assert json.loads(r.stdout) == {"warm": [False], "worker": [on, True], "after": [on, 0]}, r.stdout
+    assert json.loads(r.stdout) == {"warm": [False], "worker": [on, True], "after": [on, frozen == "frozen"]}, r.stdout
 
 
 PROGRESS = r"""
@@ -350,3 +354,50 @@ def test_a_quiet_run_asks_its_workers_for_no_progress(quiet, tmp_path, monkeypat
     sc = load(ROOT / "scenarios" / "paper_fig5.toml")
     runner._run_variants(sc, ["acc"], SimpleNamespace(work=tmp_path), gui=False, jobs=1, quiet=quiet, stop=None)
     assert (seen["on_progress"] is None) == quiet
+
+
+GC_BEFORE_FORK = r"""
+import gc, os, sys
+events = []
+gc.callbacks.append(lambda phase, info: events.append(info["generation"]) if phase == "start" else None)
+at_fork = []
+os.register_at_fork(before=lambda: at_fork.append(list(events)) if not at_fork else None)
+from cosim import cli
+rc = cli.main(["run", sys.argv[1], "--out", sys.argv[2], "--no-plot", "--quiet"])
+print(rc, len(at_fork[0]), at_fork[0].count(2), gc.get_freeze_count() > 0)
+"""
+
+
+def test_a_run_s_parent_starts_its_workers_without_collecting_its_start_up(tmp_path):
+    # cosim.stepgc.start_up over cosim.cli.cmd_run's imports and checks and over cosim.procs.run_tasks's
+    # preload and warm-up: before the first worker is forked, no full collection and only a few young
+    # ones (the few steps between the two blocks), where there were about 150, a full one among them;
+    # the start-up stays frozen to the end (the command froze its own: run_tasks releases nothing)
+    f = tmp_path / "long.toml"
+    f.write_text(LONG.format(duration=2.0))
+    r = subprocess.run([sys.executable, "-c", GC_BEFORE_FORK, str(f), str(tmp_path / "o")], capture_output=True,
+                       text=True, env=_env(), timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    rc, young, full, frozen = r.stdout.split()
+    assert (rc, full, frozen) == ("0", "0", "True") and int(young) < 30, r.stdout
+
+
+START_UP = r"""
+import gc, json, sys
+from cosim.stepgc import start_up
+
+if sys.argv[1] == "off":
+    gc.disable()
+with start_up():
+    inside = gc.isenabled()
+    made = [[i] for i in range(1000)]  # tracked objects made inside
+print(json.dumps([inside, gc.isenabled(), gc.get_freeze_count() >= 1000]))
+"""
+
+
+@pytest.mark.parametrize("collector", ["on", "off"])
+def test_start_up_pauses_the_collector_and_freezes_what_it_made(collector):
+    r = subprocess.run([sys.executable, "-c", START_UP, collector], capture_output=True, text=True, env=_env(),
+                       timeout=60)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert json.loads(r.stdout) == [False, collector == "on", True], r.stdout
