@@ -21,7 +21,8 @@ of the whole process tree is the steadier number):
     before (spawn, a SyncManager, a progress thread): 6.7 s, 2.9 s
 
 Decision: **fork on Linux**, when the parent is clean.  The parent never imports libsumo (only
-the bridge does, in the worker, when SUMO starts), and it runs no thread at that moment: the
+the bridge does, in the worker, when SUMO starts), holds no TraCI connection (it imports the traci
+package for its workers, and opens nothing), and it runs no thread at that moment: the
 runner has no manager, no queue feeder and no progress thread.  The modules the workers need
 (numpy, pyarrow, the bridge and controllers without libsumo) are imported once in the parent
 before the fork, so a worker only adds libsumo itself (pandas is never imported in a worker: the
@@ -123,7 +124,19 @@ def start_method(preload: Sequence[str] = ()) -> str:
 
 
 def _clean_for_fork() -> bool:
-    return "libsumo" not in sys.modules and "traci" not in sys.modules and threading.active_count() == 1
+    return "libsumo" not in sys.modules and not _traci_connected() and threading.active_count() == 1
+
+
+def _traci_connected() -> bool:
+    """Whether this process holds a TraCI connection (a socket that forked workers would share).  traci
+    imported without one is no obstacle: the runner's parent imports it for its workers
+    (cosim.sumo.session.preload_library).  A traci without the registry of traci 1.28
+    (traci.connection._connections) counts as connected."""
+    traci = sys.modules.get("traci")
+    if traci is None:
+        return False
+    connections = getattr(sys.modules.get("traci.connection"), "_connections", None)
+    return not isinstance(connections, dict) or bool(connections)
 
 
 # ----------------------------------------------------------------------------------- signals

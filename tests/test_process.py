@@ -254,13 +254,20 @@ def test_the_parent_stays_light_and_leaves_no_helper_process(tmp_path):
     # issue 6: without plots the parent imports neither pandas nor matplotlib (nor numpy.ma, which numba's
     # first call would import: cosim.prewarm._no_masked_arrays_yet), never libsumo, and on
     # cosim's own motorway none of the OSM networks' machinery (cosim.road.osm: 12 ms of imports), nor
-    # sumolib (the checks read the network with the standard library: 0.03 s);
+    # sumolib for the checks (they read the network with the standard library: 0.03 s; sumolib comes in
+    # with traci when the library preload imports it for the workers, printed first);
     # issue 9: no manager, resource tracker or worker outlives the run
     f = tmp_path / "long.toml"
     f.write_text(LONG.format(duration=2.0))
     code = f"""
 import os, sys
 from cosim.cli import main
+from cosim.sumo import session
+preload = session.preload_library
+def watched():
+    print(sorted(m for m in ("sumolib", "traci") if m in sys.modules))
+    return preload()
+session.preload_library = watched
 rc = main(["run", {str(f)!r}, "--out", {str(tmp_path / "o")!r}, "--no-plot", "--quiet"])
 def ppid(d):
     try:
@@ -268,11 +275,11 @@ def ppid(d):
     except OSError:
         return None
 kids = [d for d in os.listdir("/proc") if d.isdigit() and ppid(d) == str(os.getpid())]
-print(rc, sorted(m for m in ("pandas", "matplotlib", "libsumo", "sumolib", "cosim.road.osm", "numpy.ma") if m in sys.modules), kids)
+print(rc, sorted(m for m in ("pandas", "matplotlib", "libsumo", "cosim.road.osm", "numpy.ma") if m in sys.modules), kids)
 """
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, env=_env(),
                        timeout=300)
-    assert r.stdout.split("\n")[0] == "0 [] []", r.stdout + r.stderr
+    assert r.stdout.split("\n")[:2] == ["[]", "0 [] []"], r.stdout + r.stderr
     no_temporaries(tmp_path)
 
 

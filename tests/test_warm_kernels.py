@@ -115,11 +115,12 @@ def test_the_light_cache_load_gives_the_full_refresh_log_bit_for_bit(tmp_path):
 
 PRELOAD = r"""
 import sys, threading
+from cosim.procs import _clean_for_fork
 from cosim.sumo.session import preload_library
 join = preload_library()
 join()
 mapped = any("_libsumo" in line for line in open("/proc/self/maps"))
-print("libsumo" in sys.modules, threading.active_count(), mapped)
+print("libsumo" in sys.modules, threading.active_count(), mapped, "traci" in sys.modules, _clean_for_fork())
 import libsumo  # the import still works, on the library already loaded
 print(libsumo.getVersion()[1].startswith("SUMO"))
 """
@@ -132,7 +133,39 @@ def test_the_parent_preloads_libsumo_without_importing_it(tmp_path):
     out = subprocess.run([sys.executable, "-c", PRELOAD], capture_output=True, text=True, env=env, cwd=tmp_path,
                          timeout=120)
     assert out.returncode == 0, out.stderr[-3000:]
-    assert out.stdout.split() == ["False", "1", "True", "True"], out.stdout + out.stderr
+    # and traci's Python, which the worker's `import libsumo` needs, is imported beside it: no connection,
+    # so the parent still forks
+    assert out.stdout.split() == ["False", "1", "True", "True", "True", "True"], out.stdout + out.stderr
+
+
+def test_with_libsumo_as_traci_the_preload_leaves_traci_to_the_worker(tmp_path):
+    # LIBSUMO_AS_TRACI makes `import traci` import libsumo itself: the parent would no longer be clean for fork
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "LIBSUMO_AS_TRACI": "quiet"}
+    out = subprocess.run([sys.executable, "-c", PRELOAD], capture_output=True, text=True, env=env, cwd=tmp_path,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert out.stdout.split()[:5] == ["False", "1", "True", "False", "True"], out.stdout + out.stderr
+
+
+def test_a_traci_connection_and_only_a_connection_stops_the_fork(monkeypatch):
+    # cosim.procs._clean_for_fork: a socket the workers would share, not the traci package itself
+    import types
+
+    from cosim import procs
+
+    fake = types.ModuleType("traci")
+    conn = types.ModuleType("traci.connection")
+    monkeypatch.setitem(sys.modules, "traci", fake)
+    monkeypatch.setitem(sys.modules, "traci.connection", conn)
+    monkeypatch.delitem(sys.modules, "libsumo", raising=False)
+    conn._connections = {}
+    assert not procs._traci_connected()
+    conn._connections = {"": object()}
+    assert procs._traci_connected()
+    del conn._connections  # another traci, without that registry: assumed connected
+    assert procs._traci_connected()
+    monkeypatch.delitem(sys.modules, "traci")
+    assert not procs._traci_connected()
 
 
 MASKED = r"""

@@ -34,7 +34,16 @@ def preload_library() -> Callable[[], None]:
     worker's start 0.09 s less.  No simulation starts and `libsumo` is not imported (not in
     sys.modules: the parent stays clean for fork).  Without libsumo, or if dlopen fails, it does
     nothing: the worker's import then reports the problem as before.  Call the returned function
-    before forking (no thread may run then)."""
+    before forking (no thread may run then).
+
+    While the library loads, the calling thread imports what the worker's `import libsumo` takes from
+    Python: the pure-Python traci package (libsumo's __init__ imports traci's constants, exceptions and
+    domain modules; traci imports sumolib), Python work that runs beside the loader instead of after it.
+    Measured on the 2-core machine (tenth session, 4 rounds): the parent's preload and warm-up together
+    took 0.19-0.25 s instead of 0.26-0.28 s, and each worker's `import libsumo` 0.02-0.045 s instead of
+    0.053-0.093 s.  traci opens no connection on import (cosim.procs still forks); where
+    LIBSUMO_AS_TRACI or LIBTRACI_AS_TRACI is set, `import traci` would load libsumo itself, and is left
+    to the worker."""
     import ctypes
     import importlib.machinery
     import importlib.util
@@ -62,6 +71,11 @@ def preload_library() -> Callable[[], None]:
     thread = threading.Thread(target=dlopen, args=(os.fsencode(path), flags), name="cosim-libsumo-preload",
                               daemon=True)
     thread.start()
+    if "LIBSUMO_AS_TRACI" not in os.environ and "LIBTRACI_AS_TRACI" not in os.environ:
+        try:
+            import traci  # noqa: F401
+        except ImportError:  # the worker's import reports it
+            pass
     return thread.join
 
 
