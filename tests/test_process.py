@@ -234,20 +234,25 @@ def test_interrupted_overwrite_keeps_the_old_results(tmp_path):
 
 def test_a_variant_s_worker_never_imports_pandas(tmp_path):
     # issue 6: a worker streams its summary, events, host warnings and string metrics without pandas
-    # (pyarrow's to_numpy imports it: 0.2 s of every worker's start-up; cosim.results.arrow_numpy)
+    # (pyarrow's to_numpy imports it: 0.2 s of every worker's start-up; cosim.results.arrow_numpy),
+    # and, after the parent's warm-up, without numpy.ma (numpy 2's np.unique imports it: 0.01 s;
+    # cosim.results.string_summary._unique)
     f = tmp_path / "long.toml"
     f.write_text(LONG.format(duration=3.0))
     code = f"""
 import sys
+from cosim import prewarm
 from cosim.scenario.model import load
 from cosim.runner import run_variant_to_parquet
 sc = load({str(f)!r})
+prewarm.warm_kernels(sc, ["edacc", "sumo-acc"])
 outs = [run_variant_to_parquet(sc, v, {str(tmp_path)!r} + "/" + v) for v in ("edacc", "sumo-acc")]
-print([o["complete"] for o in outs], [o["summary"]["warnings"]["count"] for o in outs], "pandas" in sys.modules)
+print([o["complete"] for o in outs], [o["summary"]["warnings"]["count"] for o in outs], "pandas" in sys.modules,
+      "numpy.ma" in sys.modules)
 """
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, env=_env(),
                        timeout=300)
-    assert r.stdout.strip().splitlines()[-1] == "[True, True] [0, 0] False", r.stdout + r.stderr
+    assert r.stdout.strip().splitlines()[-1] == "[True, True] [0, 0] False False", r.stdout + r.stderr
 
 
 def test_the_parent_stays_light_and_leaves_no_helper_process(tmp_path):

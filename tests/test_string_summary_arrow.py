@@ -92,3 +92,22 @@ def test_duplicate_rows_and_no_string_are_refused(tmp_path):
     pq.write_table(pa.table(cols), p)
     with pytest.raises(ValueError):
         string_summary._read(p)
+
+
+from hypothesis import given  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+from hypothesis.extra.numpy import arrays  # noqa: E402
+
+
+@given(st.one_of(arrays(np.int64, st.integers(0, 60), elements=st.integers(-5, 5)),
+                 arrays(np.float64, st.integers(0, 60), elements=st.floats(-1e3, 1e3, allow_nan=False))))
+def test_unique_is_np_unique_without_its_masked_array_check(x):
+    # cosim.results.string_summary._unique: the values, order and dtype of np.unique(x) for arrays without NaN
+    got, want = string_summary._unique(x), np.unique(x)
+    assert got.dtype == want.dtype and np.array_equal(got, want)
+
+
+@given(arrays(np.float64, st.integers(1, 60), elements=st.floats(-1e3, 1e3, allow_nan=False)))
+def test_median_is_np_median_without_its_masked_array_check(x):
+    # cosim.results.string_summary._median: float(np.median(x)), to the bit, for non-empty arrays without NaN
+    assert string_summary._median(x) == float(np.median(x))

@@ -46,6 +46,28 @@ MIN_SETTLE = 10.0  # s: the sinusoid's estimate starts at least this long after 
 
 
 
+def _unique(x: np.ndarray) -> np.ndarray:
+    """The sorted distinct values of `x` (which holds no NaN), as ``np.unique(x)`` gives them, without
+    its check for a masked array: numpy 2's np.unique asks ``np.ma.is_masked``, which imports numpy.ma
+    (0.01 s of every worker, which needs it for nothing else)."""
+    import numpy as np
+
+    s = np.sort(x)
+    if s.size < 2:
+        return s
+    return s[np.concatenate(([True], s[1:] != s[:-1]))]
+
+
+def _median(x) -> float:
+    """``float(np.median(x))`` of a non-empty array without NaN, without np.median's masked-array check
+    (which imports numpy.ma; see `_unique`): the middle value, or the mean of the two middle ones."""
+    import numpy as np
+
+    s = np.sort(x)
+    k = s.size // 2
+    return float(s[k]) if s.size % 2 else float((s[k - 1] + s[k]) / 2.0)
+
+
 def _read(path: Path):
     """(StringArrays of the part log's string, the log's last time) without pandas; None without a
     string.  The same arrays as cosim.analysis.string_stability.string_arrays of the log's
@@ -72,11 +94,11 @@ def _read(path: Path):
     if not member.any():
         raise ValueError("the log has no vehicle with string_pos >= 0 (no string)")
     # members by their smallest string_pos, ties in order of first appearance (dictionary order)
-    mcodes = np.unique(vcode[member])
+    mcodes = _unique(vcode[member])
     smallest = np.array([pos[member & (vcode == c)].min() for c in mcodes])
     vehicles = [int(c) for c in mcodes[np.argsort(smallest, kind="stable")]]
     rcode, rwords = labels(tb, "role")
-    lead_codes = np.unique(vcode[rcode == rwords.index("lead")]) if "lead" in rwords else np.empty(0, int)
+    lead_codes = _unique(vcode[rcode == rwords.index("lead")]) if "lead" in rwords else np.empty(0, int)
     lead = None
     if lead_codes.size == 1:
         lead = int(lead_codes[0])
@@ -94,10 +116,10 @@ def _read(path: Path):
     row_of[vehicles] = np.arange(len(vehicles))
     r = row_of[vcode]
     keep = r >= 0
-    t = np.unique(t_all[keep])
+    t = _unique(t_all[keep])
     col = np.searchsorted(t, t_all[keep])
     cell = r[keep] * t.size + col
-    if np.unique(cell).size != cell.size:
+    if _unique(cell).size != cell.size:
         raise ValueError("the log has more than one row per vehicle and time in one variant")
 
     def grid(name: str):
@@ -107,7 +129,7 @@ def _read(path: Path):
         return g
 
     dts = np.diff(t)
-    dt = float(np.median(dts)) if dts.size else math.nan
+    dt = _median(dts) if dts.size else math.nan
     s = StringArrays(tuple(vwords[c] for c in vehicles), lead is not None, t, grid("v"), grid("a"), grid("x"),
                      grid("gap"), grid("d_des"), dt)
     return s, float(t_all.max())

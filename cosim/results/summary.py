@@ -430,7 +430,7 @@ class SummaryAccumulator:
             self._controller[hh] = ctl[need][first]
         st = code >= 0
         if st.any():
-            self._has_state[np.unique(h[st])] = True
+            self._has_state[h[st]] = True  # (repeated hosts set it once; np.unique would import numpy.ma)
             n_states = self._counts.shape[1]
             self._counts += np.bincount(h[st] * n_states + code[st], minlength=n_hosts * n_states).reshape(
                 n_hosts, n_states)
