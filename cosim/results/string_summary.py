@@ -46,7 +46,7 @@ MIN_SETTLE = 10.0  # s: the sinusoid's estimate starts at least this long after 
 
 
 
-def _unique(x: np.ndarray) -> np.ndarray:
+def _unique(x):
     """The sorted distinct values of `x` (which holds no NaN), as ``np.unique(x)`` gives them, without
     its check for a masked array: numpy 2's np.unique asks ``np.ma.is_masked``, which imports numpy.ma
     (0.01 s of every worker, which needs it for nothing else)."""
