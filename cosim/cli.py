@@ -16,6 +16,10 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from .scenario.model import Scenario
 
 EXIT_FAILED = 1
 EXIT_USAGE = 2
@@ -97,7 +101,7 @@ def gui_problem(env=None, platform: str | None = None, home: Path | None = None)
     return None
 
 
-def _prepare_run(a):
+def _prepare_run(a) -> tuple[Scenario, Path, tuple[str, ...]] | int:
     """`cosim run`'s checks: (scenario, results folder, formats), or the exit code of a bad argument."""
     from .outdir import out_problem
 
@@ -129,6 +133,17 @@ def _prepare_run(a):
 
 
 def cmd_run(a) -> int:
+    import gc
+
+    unfreeze = gc.get_freeze_count() == 0
+    try:
+        return _cmd_run(a)
+    finally:  # what the start-up froze is the collector's again, for a caller of main() that goes on
+        if unfreeze:
+            gc.unfreeze()
+
+
+def _cmd_run(a) -> int:
     from .stepgc import start_up
 
     # the runner's imports and the scenario's checks without the collector (cosim.stepgc.start_up): what
@@ -374,10 +389,11 @@ def entry() -> None:
     # of every run.  Refused during that import alone; numba imports scipy.linalg itself where it needs it
     sys.meta_path.insert(0, RefuseImport("scipy", "(numba's version check of it is skipped in the cosim command)",
                                          during="numba"))
-    # pyarrow pickles with cloudpickle where it is installed (with dask) and with the standard pickle
-    # otherwise; cosim pickles nothing with pyarrow, and cloudpickle's import cost 0.007 s of every run.
-    # Refused during pyarrow's own import alone: the sweep's Dask executor imports it as usual
-    sys.meta_path.insert(0, RefuseImport("cloudpickle", "(pyarrow takes the standard pickle in the cosim command)",
+    # pyarrow.lib imports cloudpickle (installed with dask) as its `pickle` where it can, and then
+    # rebinds that name to the standard pickle (pyarrow 23: compat.pxi, then types.pxi and io.pxi): an
+    # import for nothing, 0.007 s of every run.  Refused during pyarrow.lib's own import alone: the
+    # sweep's Dask executor imports cloudpickle as usual
+    sys.meta_path.insert(0, RefuseImport("cloudpickle", "(pyarrow.lib does not keep it; refused by the cosim command)",
                                          during="pyarrow.lib"))
     try:
         rc = main()

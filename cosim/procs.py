@@ -302,6 +302,16 @@ def run_tasks(tasks: Sequence[Task], jobs: int, *, stop: StopSignals, method: st
     # 9 MB (fifth session).  They are released at the end only if the caller had frozen nothing itself
     # (unfreeze would release theirs too; the cosim command freezes its own start-up: cosim.cli.cmd_run).
     unfreeze = gc.get_freeze_count() == 0
+    try:
+        return _run_tasks(tasks, jobs, stop, method, preload, on_progress, grace, warm)
+    finally:  # an error included (a failed warm-up, a bad COSIM_START_METHOD)
+        if unfreeze:
+            gc.unfreeze()  # the parent's objects are the collector's again (the workers are gone)
+
+
+def _run_tasks(tasks: Sequence[Task], jobs: int, stop: StopSignals, method: str | None, preload: Sequence[str],
+               on_progress: Callable[[str, int, int], None] | None, grace: float,
+               warm: Callable[[], None] | None) -> Done:
     with start_up():
         method = method or start_method(preload)
         if method == "fork" and warm is not None and tasks:
@@ -378,7 +388,5 @@ def run_tasks(tasks: Sequence[Task], jobs: int, *, stop: StopSignals, method: st
             p.join()
             reader.close()
             stop.workers.pop(key, None)
-        if unfreeze:
-            gc.unfreeze()  # the parent's objects are the collector's again (the workers are gone)
     done.signal = stop.signum
     return done

@@ -1,9 +1,10 @@
 """A meta-path finder that refuses to import one package (and its submodules), with a message.
 
 Used where cosim keeps a module that a library would import out of its own start-up: the runner
-defers scipy.linalg while numba loads cosim's kernels (cosim.runner), and the `cosim` command keeps
-the coverage package, and PyYAML where numba would only look for a config file that is not
-there, out of numba's import (cosim.cli.entry).  No import-time side effect: a
+defers scipy.linalg while numba loads cosim's kernels (cosim.prewarm), and the `cosim` command keeps
+out of numba's import the coverage package, PyYAML where numba would only look for a config file
+that is not there, and SciPy (numba's version check of it), and cloudpickle out of pyarrow.lib's
+(cosim.cli.entry).  No import-time side effect: a
 finder does nothing until it is put on ``sys.meta_path``.
 """
 

@@ -180,10 +180,10 @@ def test_numba_reads_its_config_file_only_where_there_is_one(tmp_path, config):
 
 
 @pytest.mark.skipif(importlib.util.find_spec("cloudpickle") is None, reason="cloudpickle is not installed here")
-def test_pyarrow_pickles_with_the_standard_pickle_in_the_cosim_command(tmp_path):
-    # cosim.cli.entry: pyarrow takes cloudpickle (installed with dask) as its pickle module where it can, and
-    # the command refuses that one import (0.007 s of every run); anyone else, such as the sweep's Dask
-    # executor, imports cloudpickle as usual afterwards
+def test_pyarrow_s_import_does_not_load_cloudpickle_in_the_cosim_command(tmp_path):
+    # cosim.cli.entry: pyarrow.lib imports cloudpickle (installed with dask) and then rebinds the name to the
+    # standard pickle; the command refuses that one import (0.007 s of every run), and anyone else, such as
+    # the sweep's Dask executor, imports cloudpickle as usual afterwards
     code = ("import atexit, sys\n"
             "from cosim import cli\n"
             "validate = cli.main\n"
@@ -192,15 +192,14 @@ def test_pyarrow_pickles_with_the_standard_pickle_in_the_cosim_command(tmp_path)
             "    return validate()\n"
             "cli.main = main\n"
             "def report():\n"
-            "    import pyarrow.lib\n"
             "    before = 'cloudpickle' in sys.modules\n"
             "    import cloudpickle  # noqa: F401\n"
-            "    print(pyarrow.lib.pickle.__name__, before, flush=True)\n"
+            "    print(before, 'pyarrow' in sys.modules, flush=True)\n"
             "atexit.register(report)\n"
             "sys.argv = ['cosim', 'validate', 'paper_fig5']\n"
             "cli.entry()\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=ENV, timeout=300)
-    assert r.returncode == 0 and r.stdout.splitlines()[-1].split() == ["pickle", "False"], r.stdout + r.stderr
+    assert r.returncode == 0 and r.stdout.splitlines()[-1].split() == ["False", "True"], r.stdout + r.stderr
 
 
 @pytest.mark.skipif(importlib.util.find_spec("scipy") is None, reason="SciPy is not installed here")

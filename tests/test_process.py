@@ -379,19 +379,50 @@ rc = cli.main(["run", sys.argv[1], "--out", sys.argv[2], "--no-plot", "--quiet"]
 print(rc, len(at_fork[0]), at_fork[0].count(2), gc.get_freeze_count() > 0)
 """
 
+FAILED_START = r"""
+import gc, json, os, sys
+from cosim.procs import StopSignals, Task, run_tasks
+
+def boom():
+    raise ValueError("the warm-up failed")
+
+def idle(progress=None):
+    return {}
+
+errors = []
+for how in ("warm", "method"):
+    if how == "method":
+        os.environ["COSIM_START_METHOD"] = "no-such-method"
+    try:
+        with StopSignals() as stop:
+            run_tasks([Task("a", idle)], 1, stop=stop, method="fork" if how == "warm" else None, warm=boom)
+    except ValueError as e:
+        errors.append(str(e).split(":")[0])
+print(json.dumps([errors, gc.get_freeze_count(), gc.isenabled()]))
+"""
+
+
+def test_a_start_up_that_fails_leaves_nothing_frozen():
+    # cosim.procs.run_tasks: a warm-up that raises, or a bad COSIM_START_METHOD, gives the objects that
+    # start_up froze back to the collector (a library caller goes on with its process)
+    r = subprocess.run([sys.executable, "-c", FAILED_START], capture_output=True, text=True, env=_env(), timeout=120)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert json.loads(r.stdout) == [["the warm-up failed", "COSIM_START_METHOD='no-such-method'"], 0, True], r.stdout
+
 
 def test_a_run_s_parent_starts_its_workers_without_collecting_its_start_up(tmp_path):
     # cosim.stepgc.start_up over cosim.cli.cmd_run's imports and checks and over cosim.procs.run_tasks's
     # preload and warm-up: before the first worker is forked, no full collection and only a few young
     # ones (the few steps between the two blocks), where there were about 150, a full one among them;
-    # the start-up stays frozen to the end (the command froze its own: run_tasks releases nothing)
+    # the start-up stays frozen to the end of the run (the command froze its own: run_tasks releases
+    # nothing), and is the collector's again once main returns (for a caller that goes on)
     f = tmp_path / "long.toml"
     f.write_text(LONG.format(duration=2.0))
     r = subprocess.run([sys.executable, "-c", GC_BEFORE_FORK, str(f), str(tmp_path / "o")], capture_output=True,
                        text=True, env=_env(), timeout=300)
     assert r.returncode == 0, r.stderr[-3000:]
     rc, young, full, frozen = r.stdout.split()
-    assert (rc, full, frozen) == ("0", "0", "True") and int(young) < 30, r.stdout
+    assert (rc, full, frozen) == ("0", "0", "False") and int(young) < 30, r.stdout
 
 
 START_UP = r"""

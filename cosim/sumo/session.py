@@ -74,7 +74,7 @@ def preload_library() -> Callable[[], None]:
     if "LIBSUMO_AS_TRACI" not in os.environ and "LIBTRACI_AS_TRACI" not in os.environ:
         try:
             import traci  # noqa: F401
-        except ImportError:  # the worker's import reports it
+        except Exception:  # noqa: BLE001, S110 - a broken traci: the worker's `import libsumo` reports it, as before
             pass
     return thread.join
 
