@@ -133,14 +133,10 @@ def _prepare_run(a) -> tuple[Scenario, Path, tuple[str, ...]] | int:
 
 
 def cmd_run(a) -> int:
-    import gc
+    from .stepgc import frozen_while_inside
 
-    unfreeze = gc.get_freeze_count() == 0
-    try:
+    with frozen_while_inside():  # what the start-up froze is the collector's again, for a caller of main() that goes on
         return _cmd_run(a)
-    finally:  # what the start-up froze is the collector's again, for a caller of main() that goes on
-        if unfreeze:
-            gc.unfreeze()
 
 
 def _cmd_run(a) -> int:

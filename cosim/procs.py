@@ -54,7 +54,6 @@ the parent, and the parent waits on the pipes and the process sentinels in its m
 from __future__ import annotations
 
 import ctypes
-import gc
 import multiprocessing as mp
 import os
 import shutil
@@ -67,7 +66,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from multiprocessing import connection as mp_connection
 
-from .stepgc import start_up
+from .stepgc import frozen_while_inside, start_up
 
 GRACE = 10.0  # s a stopped worker gets before it is killed
 WATCH_PERIOD = 0.5  # s between two checks of the watchdog thread
@@ -300,13 +299,10 @@ def run_tasks(tasks: Sequence[Task], jobs: int, *, stop: StopSignals, method: st
     # the parent's objects are also never walked (and written, copying every page on write) by a
     # forked worker's collections: one full collection in each Fig. 5 worker copied about 2,300 pages,
     # 9 MB (fifth session).  They are released at the end only if the caller had frozen nothing itself
-    # (unfreeze would release theirs too; the cosim command freezes its own start-up: cosim.cli.cmd_run).
-    unfreeze = gc.get_freeze_count() == 0
-    try:
+    # (cosim.stepgc.frozen_while_inside; the cosim command freezes its own start-up: cosim.cli.cmd_run).
+    # An error is no exception (a failed warm-up, a bad COSIM_START_METHOD).
+    with frozen_while_inside():
         return _run_tasks(tasks, jobs, stop, method, preload, on_progress, grace, warm)
-    finally:  # an error included (a failed warm-up, a bad COSIM_START_METHOD)
-        if unfreeze:
-            gc.unfreeze()  # the parent's objects are the collector's again (the workers are gone)
 
 
 def _run_tasks(tasks: Sequence[Task], jobs: int, stop: StopSignals, method: str | None, preload: Sequence[str],

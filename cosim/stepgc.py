@@ -74,4 +74,17 @@ def start_up():
             gc.enable()
 
 
-__all__ = ["StepGC", "paused_gc", "start_up"]
+@contextmanager
+def frozen_while_inside():
+    """``with frozen_while_inside(): ...``: what a `start_up` inside froze goes back to the collector when
+    the block ends (an error included), unless something was frozen before it began (``gc.unfreeze``
+    releases everything: the caller's frozen objects would go too, so they all stay frozen)."""
+    release = gc.get_freeze_count() == 0
+    try:
+        yield
+    finally:
+        if release:
+            gc.unfreeze()
+
+
+__all__ = ["StepGC", "frozen_while_inside", "paused_gc", "start_up"]

@@ -137,26 +137,32 @@ def test_the_cosim_command_exits_with_main_s_code_and_flushes(tmp_path):
     assert head.stdout.count("\n") == 1 and "Traceback" not in head.stderr, head.stderr
 
 
-# `cosim validate` imports no numba (tests/test_groups.py); a run's warm-up does: this prefix imports it inside
-# the command's main, where cosim.cli.entry's refusals apply
-VALIDATE_WITH_NUMBA = ("import atexit, sys\n"
-                       "from cosim import cli\n"
-                       "validate = cli.main\n"
-                       "def main():\n"
-                       "    import numba  # noqa: F401\n"
-                       "    return validate()\n"
-                       "cli.main = main\n")
+def entry_report(module: str, report: str, cwd=None) -> list[str]:
+    """`cosim validate paper_fig5` through cosim.cli.entry, with `module` imported inside the command's
+    main, where entry's refusals apply (`cosim validate` itself imports no numba, tests/test_groups.py;
+    a run's warm-up does), and `report` (the body of a function run at exit, which prints one line);
+    returns that line's words."""
+    code = ("import atexit, sys\n"
+            "from cosim import cli\n"
+            "validate = cli.main\n"
+            "def main():\n"
+            f"    import {module}  # noqa: F401\n"
+            "    return validate()\n"
+            "cli.main = main\n"
+            "def report():\n" + "".join(f"    {line}\n" for line in report.strip().splitlines()) +
+            "atexit.register(report)\n"
+            "sys.argv = ['cosim', 'validate', 'paper_fig5']\n"
+            "cli.entry()\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=ENV, timeout=300, cwd=cwd)
+    assert r.returncode == 0, r.stdout + r.stderr
+    return r.stdout.splitlines()[-1].split()
 
 
 @pytest.mark.skipif(importlib.util.find_spec("coverage") is None, reason="coverage is not installed here")
 def test_the_cosim_command_does_not_import_coverage(tmp_path):
     # cosim.cli.entry keeps coverage out: numba's import would load it (0.04 s of every run) where it is installed
-    code = (VALIDATE_WITH_NUMBA +
-            "atexit.register(lambda: print('coverage' in sys.modules, 'numba' in sys.modules, flush=True))\n"
-            "sys.argv = ['cosim', 'validate', 'paper_fig5']\n"
-            "cli.entry()\n")
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=ENV, timeout=300)
-    assert r.returncode == 0 and r.stdout.splitlines()[-1].split() == ["False", "True"], r.stdout + r.stderr
+    assert entry_report("numba", "print('coverage' in sys.modules, 'numba' in sys.modules, flush=True)") == \
+        ["False", "True"]
 
 
 @pytest.mark.skipif(importlib.util.find_spec("yaml") is None, reason="PyYAML is not installed here")
@@ -167,16 +173,10 @@ def test_numba_reads_its_config_file_only_where_there_is_one(tmp_path, config):
     if config:
         (tmp_path / ".numba_config.yaml").write_text("warnings: 0\n", encoding="utf-8")
     # whether numba came in is read before report's own import
-    code = (VALIDATE_WITH_NUMBA +
-            "def report():\n"
-            "    seen = 'numba' in sys.modules\n"
-            "    import numba.core.config as c\n"
-            "    print(c._HAVE_YAML, seen, flush=True)\n"
-            "atexit.register(report)\n"
-            "sys.argv = ['cosim', 'validate', 'paper_fig5']\n"
-            "cli.entry()\n")
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=ENV, timeout=300, cwd=tmp_path)
-    assert r.returncode == 0 and r.stdout.splitlines()[-1].split() == [str(config), "True"], r.stdout + r.stderr
+    assert entry_report("numba", """
+seen = 'numba' in sys.modules
+import numba.core.config as c
+print(c._HAVE_YAML, seen, flush=True)""", cwd=tmp_path) == [str(config), "True"]
 
 
 @pytest.mark.skipif(importlib.util.find_spec("cloudpickle") is None, reason="cloudpickle is not installed here")
@@ -184,35 +184,17 @@ def test_pyarrow_s_import_does_not_load_cloudpickle_in_the_cosim_command(tmp_pat
     # cosim.cli.entry: pyarrow.lib imports cloudpickle (installed with dask) and then rebinds the name to the
     # standard pickle; the command refuses that one import (0.007 s of every run), and anyone else, such as
     # the sweep's Dask executor, imports cloudpickle as usual afterwards
-    code = ("import atexit, sys\n"
-            "from cosim import cli\n"
-            "validate = cli.main\n"
-            "def main():\n"
-            "    import pyarrow  # noqa: F401\n"
-            "    return validate()\n"
-            "cli.main = main\n"
-            "def report():\n"
-            "    before = 'cloudpickle' in sys.modules\n"
-            "    import cloudpickle  # noqa: F401\n"
-            "    print(before, 'pyarrow' in sys.modules, flush=True)\n"
-            "atexit.register(report)\n"
-            "sys.argv = ['cosim', 'validate', 'paper_fig5']\n"
-            "cli.entry()\n")
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=ENV, timeout=300)
-    assert r.returncode == 0 and r.stdout.splitlines()[-1].split() == ["False", "True"], r.stdout + r.stderr
+    assert entry_report("pyarrow", """
+before = 'cloudpickle' in sys.modules
+import cloudpickle  # noqa: F401
+print(before, 'pyarrow' in sys.modules, flush=True)""") == ["False", "True"]
 
 
 @pytest.mark.skipif(importlib.util.find_spec("scipy") is None, reason="SciPy is not installed here")
 def test_numba_s_import_does_not_load_scipy_in_the_cosim_command(tmp_path):
     # cosim.cli.entry: numba's import loads SciPy only to check its version; the command refuses that one
     # import (0.01 s of every run), and scipy imports as usual afterwards
-    code = (VALIDATE_WITH_NUMBA +
-            "def report():\n"
-            "    before = 'scipy' in sys.modules\n"
-            "    import scipy  # noqa: F401\n"
-            "    print(before, 'numba' in sys.modules, flush=True)\n"
-            "atexit.register(report)\n"
-            "sys.argv = ['cosim', 'validate', 'paper_fig5']\n"
-            "cli.entry()\n")
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=ENV, timeout=300)
-    assert r.returncode == 0 and r.stdout.splitlines()[-1].split() == ["False", "True"], r.stdout + r.stderr
+    assert entry_report("numba", """
+before = 'scipy' in sys.modules
+import scipy  # noqa: F401
+print(before, 'numba' in sys.modules, flush=True)""") == ["False", "True"]
