@@ -70,6 +70,48 @@ def test_radar_gap_is_true_bumper_gap(tmp_path):
         assert V.getMinGap("host1") > 0  # so the test would fail without the correction
 
 
+def test_a_step_reads_each_other_vehicles_speed_and_lane_once(tmp_path):
+    """The others' speeds read for the log's acceleration (speeds_of) are the snapshot's too, and a
+    neighbour's lane read by the neighbour radar is its log lane: each is read once a step, and the
+    snapshot says what a snapshot that reads them all again says."""
+    f = tmp_path / "s.toml"
+    f.write_text(BASE.format(duration=5.0, count=1, hosts="", lead="", extra="", controller="edacc", vextra=""))
+    sc = load(f)
+    cs = CoSimulation(sc, sc.variant("v"), tmp_path / "w")
+    with SumoSession(sumo_args(sc, cs.net, cs.additional_file())) as s:
+        cs.insert(s.api)
+        V = s.api.vehicle
+        V.add("car", V.getRouteID("host0"), typeID=V.getTypeID("host0"), depart="now", departLane="1",
+              departPos=str(V.getLanePosition("host0") + 10.0), departSpeed=str(V.getSpeed("host0")))
+        s.api.simulationStep()
+        sensors = cs.sensors(s)
+        c = sensors.c
+        reads: list[tuple[str, str]] = []
+        speed, lane_id = c.speed, c.lane_id
+        c.speed = lambda vid: reads.append(("speed", vid)) or speed(vid)
+        c.lane_id = lambda vid: reads.append(("lane", vid)) or lane_id(vid)
+        others = [("lead", "lead"), ("car", "traffic")]
+        for k in range(30):
+            s.api.simulationStep()
+            present = set(s.api.vehicle.getIDList())
+            v_host = sensors.speeds()
+            reads.clear()
+            read: dict[str, float] = {}
+            v_others = sensors.speeds_of(["lead", "car", "gone"], present, read)
+            assert set(read) == {"lead", "car"} and np.isnan(v_others[2])
+            snap = sensors.snapshot(0.1 * k, v_host, cs.flags, refresh_gps=False, others=others, speeds=read)
+            for vid in ("lead", "car"):
+                assert reads.count(("speed", vid)) == 1, reads
+                assert reads.count(("lane", vid)) <= 1, reads
+            again = sensors.snapshot(0.1 * k, v_host, cs.flags, refresh_gps=False, others=others)
+            np.testing.assert_array_equal(snap.others.v, v_others[:2])
+            for name in ("v", "x", "gap", "v_leader", "lane", "v_limit"):
+                np.testing.assert_array_equal(getattr(snap.others, name), getattr(again.others, name))
+            np.testing.assert_array_equal(snap.gap, again.gap)
+        assert sensors.neighbor_radar and sensors._side == [0]  # the car beside was looked at every step
+        assert ("lane", "car") in reads  # (so the lane count above could fail)
+
+
 def test_cut_in_and_cut_out(tmp_path):
     extra = """
 [[cut_in]]

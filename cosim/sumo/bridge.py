@@ -468,7 +468,8 @@ class CoSimulation:
                     hv[live] = sensors.speeds()
                     hv_log = np.where(arrivals.gone, np.nan, hv)
                 # --- the previous step's acceleration, now that v(t) is known
-                log.complete(*motion.advance(hv_log, sensors.speeds_of(motion.tracked, presence.ids)))
+                read: dict[str, float] = {}  # the others' speeds read at t: the snapshot reads them once
+                log.complete(*motion.advance(hv_log, sensors.speeds_of(motion.tracked, presence.ids, read)))
                 if k == self.n_steps or arrivals.all:
                     break
                 if k == self.k_engage and k > 0:  # ring: the hosts stop driving as human cars
@@ -481,10 +482,11 @@ class CoSimulation:
                 others = [(v, roles[v]) for v in scripted if v in presence.ids] if tracked else None
                 if live is None:
                     snap = sensors.snapshot(t, hv, self.flags, refresh_gps=k in sign_steps, others=others,
-                                            traffic=sc.log_traffic)
+                                            traffic=sc.log_traffic, speeds=read)
                 else:
                     snap = widen(sensors.snapshot(t, hv[live], LiveFlags(self.flags, live),
-                                                  refresh_gps=k in sign_steps, others=others, traffic=sc.log_traffic),
+                                                  refresh_gps=k in sign_steps, others=others, traffic=sc.log_traffic,
+                                                  speeds=read),
                                  live, last, self.flags, no_leader=sensors.vids[""], no_edge=sensors.lanes.edges[""])
                 last = snap
                 # --- SUMO's backstop may have changed a commanded speed: the plant takes it as its state

@@ -234,18 +234,27 @@ class Sensors:
         """m/s, the hosts' speeds (the one getSpeed of each host this step)."""
         return np.fromiter(map(self.c.speed, self.ids), dtype=float, count=self.n)
 
-    def speeds_of(self, vids, present) -> np.ndarray:
-        """m/s, the speeds of other vehicles, NaN for those no longer in the network."""
+    def speeds_of(self, vids, present, read: dict[str, float] | None = None) -> np.ndarray:
+        """m/s, the speeds of other vehicles, NaN for those no longer in the network.  `read`, when
+        given, gets the speeds read ({ID: m/s}, the present vehicles only): the same step's
+        `snapshot(speeds=read)` takes them instead of reading them again."""
         get = self.c.speed
         if type(vids) is np.ndarray:  # (a list iterates faster than an object array)
             vids = vids.tolist()
-        return np.array([get(v) if v in present else math.nan for v in vids], dtype=float)
+        if read is None:
+            return np.array([get(v) if v in present else math.nan for v in vids], dtype=float)
+        for v in vids:
+            if v in present:
+                read[v] = get(v)
+        return np.array([read.get(v, math.nan) for v in vids], dtype=float)
 
     def snapshot(self, t: float, v: np.ndarray, flags, *, refresh_gps: bool,
-                 others: Sequence[tuple[str, str]] | None = None, traffic: str = "none") -> Snapshot:
+                 others: Sequence[tuple[str, str]] | None = None, traffic: str = "none",
+                 speeds: dict[str, float] | None = None) -> Snapshot:
         """The hosts' Snapshot at t from their speeds v (read by `speeds`), and the other vehicles when
         `others` (the scripted actors present, (ID, role)) is given; `traffic` adds traffic vehicles:
-        "leaders" (those a host follows), "all" or "none"."""
+        "leaders" (those a host follows), "all" or "none".  `speeds`: other vehicles' speeds already
+        read at t ({ID: m/s}, `speeds_of`), which are not read again (the dict is added to)."""
         c, n, ids = self.c, self.n, self.ids
         lane_ids, same_lanes = self.watch.read()  # (same_lanes: the usual step, no host changed lanes)
         x = np.fromiter(map(c.distance, ids), dtype=float, count=n)
@@ -261,8 +270,9 @@ class Sensors:
         # --- radar: getLeader's gap excludes the host's minGap; add it back for the true bumper gap
         lid = list(map(_first, radar))
         gap = np.fromiter(map(_second, radar), dtype=float, count=n) + self.min_gap  # (cheaper than zip(*radar))
+        lane_of: dict[str, str] = {}  # other vehicles' lanes read at t (the neighbour radar, then the log)
         if self.neighbor_radar and self._side:
-            self._neighbours(self._side, codes, lid, gap)
+            self._neighbours(self._side, codes, lid, gap, lane_of)
         if lid != self._last_lid:  # the hosts' leaders change rarely: what their IDs say, once
             pos = np.array(list(map(self.pos.get, lid, repeat(-1))), dtype=np.intp)
             is_host, is_other = pos >= 0, pos == -1
@@ -284,7 +294,7 @@ class Sensors:
             v_leader = self._no_speeds.copy()  # (a copy of a template costs less than np.full)
             leader = self._no_leaders.copy()
         foreign = other_at if n_in == n else (in_range & is_other).nonzero()[0].tolist()
-        speed_of: dict[str, float] = {}
+        speed_of: dict[str, float] = {} if speeds is None else speeds
         for i in foreign:  # leaders that are not hosts (lead, cut-ins, traffic): one read each
             vid = lid[i]
             if vid not in speed_of:
@@ -310,7 +320,7 @@ class Sensors:
             if extra:
                 vids += extra
                 roles += ["traffic"] * len(extra)
-            other = self._others(vids, roles, v, speed_of)
+            other = self._others(vids, roles, v, speed_of, lane_of)
 
         # --- GPS: the lane's limit, and the next different limit ahead (looked up when the lane changes)
         if self.dynamic_limits:
@@ -356,8 +366,10 @@ class Sensors:
             snap.others = o
         return snap
 
-    def _neighbours(self, side: list[int], codes: np.ndarray, lid: list, gap: np.ndarray) -> None:
-        """A car in the next lane whose body already overlaps the host's lane is seen by the radar too."""
+    def _neighbours(self, side: list[int], codes: np.ndarray, lid: list, gap: np.ndarray,
+                    lane_of: dict[str, str]) -> None:
+        """A car in the next lane whose body already overlaps the host's lane is seen by the radar too.
+        `lane_of` gets the lanes it reads ({ID: lane ID})."""
         nb, modes, ids, min_gap = self.c.neighbors, self.lanes.modes, self.ids, self.min_gap
         for i in side:
             vid = ids[i]
@@ -366,17 +378,19 @@ class Sensors:
             for mode in modes[codes[i]]:  # 2: left-ahead, 3: right-ahead, where there is such a lane
                 for nid, dist in nb(vid, mode):
                     g = dist + min_gap[i]
-                    if g < best and self._entering(nid, mode):
+                    if g < best and self._entering(nid, mode, lane_of):
                         best_id, best, found = nid, g, True
             if found or not lid[i]:
                 lid[i] = best_id
                 gap[i] = best
 
-    def _entering(self, nid: str, mode: int) -> bool:
+    def _entering(self, nid: str, mode: int, lane_of: dict[str, str]) -> bool:
         """A neighbour whose body already overlaps the host's lane (it is changing into it)."""
         V, widths = self.api.vehicle, self._width
         lat = V.getLateralLanePosition(nid)
-        lane = self.c.lane_id(nid)
+        lane = lane_of.get(nid)
+        if lane is None:
+            lane = lane_of[nid] = self.c.lane_id(nid)
         half = widths.get(lane)
         if half is None:
             half = widths[lane] = 0.5 * self.api.lane.getWidth(lane)
@@ -403,8 +417,10 @@ class Sensors:
             break
         return math.inf, math.inf
 
-    def _others(self, vids: list[str], roles: list[str], v_hosts: np.ndarray, speed_of: dict[str, float]):
-        """Others (edge, lane and limit filled in by the caller) and their lane rows."""
+    def _others(self, vids: list[str], roles: list[str], v_hosts: np.ndarray, speed_of: dict[str, float],
+                lane_of: dict[str, str]):
+        """Others (edge, lane and limit filled in by the caller) and their lane rows.  `speed_of` and
+        `lane_of`: what was read at t already ({ID: m/s}, {ID: lane ID})."""
         c, lanes, pos = self.c, self.lanes, self.pos
         m = len(vids)
         nan = math.nan
@@ -413,7 +429,7 @@ class Sensors:
         for j, vid in enumerate(vids):
             v[j] = speed_of[vid] if vid in speed_of else c.speed(vid)
             x[j] = c.distance(vid)
-            rows[j] = lanes[c.lane_id(vid)]
+            rows[j] = lanes[lane_of[vid] if vid in lane_of else c.lane_id(vid)]
             lead, g = c.leader(vid, self.other_range)
             if lead:
                 mg = self._min_gap_of.get(vid)
