@@ -73,7 +73,7 @@ def main(names: list[str]) -> int:
             else:
                 f.write_text(text.replace(old, new))
             env = dict(os.environ, PYTHONPATH=str(copy), COSIM_NO_NUMBA="1")
-            p = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-x",
+            p = subprocess.run([sys.executable, "-m", "pytest", "-q", "-n", "0", "-p", "no:cacheprovider", "-x",
                                 "--rootdir", str(ROOT), str(ROOT / "tests" / "test_control_terms.py")],
                                cwd=copy, env=env, capture_output=True, text=True)
             failed = [ln.split(" - ")[0] for ln in p.stdout.splitlines() if ln.startswith("FAILED")]
