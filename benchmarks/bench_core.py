@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import statistics
 import subprocess
@@ -346,6 +347,37 @@ def table(rows: list[tuple]) -> str:
 SECTIONS = ("fig5", "n1", "strings", "calls", "harness", "memory")
 
 
+def _loop() -> None:
+    s = 0
+    for i in range(1_000_000):
+        s += i
+
+
+def python_speed() -> float:
+    """ms for a million-iteration pure-Python loop, the fastest of 3: the machine's Python speed, printed
+    with the table so that tables taken on different machines can be compared (the eleventh session's
+    machine took 116-170 ms, and its cosim figures were 4-5 times those of the tenth session's)."""
+    best = math.inf
+    for _ in range(3):
+        t = time.perf_counter()
+        _loop()
+        best = min(best, time.perf_counter() - t)
+    return best * 1e3
+
+
+def _cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    import platform
+
+    return platform.processor() or "unknown CPU"
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--only", nargs="+", choices=SECTIONS, default=list(SECTIONS))
@@ -374,6 +406,7 @@ def main(argv=None) -> int:
         a.repeats, a.sizes, a.steps = 1, [30, 100], 100
     rows: list[tuple] = []
     started = time.time()
+    speed_before = python_speed()
     for s in a.only:
         print(f"running {s} ...", file=sys.stderr, flush=True)
         if s == "fig5":
@@ -390,8 +423,9 @@ def main(argv=None) -> int:
             rows += bench_memory(100 if a.quick else 1000, (20.0, 40.0) if a.quick else (600.0, 1200.0))
     import platform
 
-    print(f"cosim fast-core benchmarks: {platform.node()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
-          f"load average {os.getloadavg()[0]:.1f} at the end, {time.time() - started:.0f} s")
+    print(f"cosim fast-core benchmarks: {platform.node()}, {os.cpu_count()} cores ({_cpu_model()}), Python "
+          f"{platform.python_version()}, load average {os.getloadavg()[0]:.1f} at the end, {time.time() - started:.0f} s; "
+          f"a 1e6-iteration Python loop took {speed_before:.0f} ms before and {python_speed():.0f} ms after")
     print(table(rows))
     return 0
 

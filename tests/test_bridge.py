@@ -70,7 +70,7 @@ def test_radar_gap_is_true_bumper_gap(tmp_path):
         assert V.getMinGap("host1") > 0  # so the test would fail without the correction
 
 
-def test_a_step_reads_each_other_vehicles_speed_and_lane_once(tmp_path):
+def test_a_step_reads_each_other_vehicles_speed_and_lane_once(tmp_path, monkeypatch):
     """The others' speeds read for the log's acceleration (speeds_of) are the snapshot's too, and a
     neighbour's lane read by the neighbour radar is its log lane: each is read once a step, and the
     snapshot says what a snapshot that reads them all again says."""
@@ -90,6 +90,9 @@ def test_a_step_reads_each_other_vehicles_speed_and_lane_once(tmp_path):
         speed, lane_id = c.speed, c.lane_id
         c.speed = lambda vid: reads.append(("speed", vid)) or speed(vid)
         c.lane_id = lambda vid: reads.append(("lane", vid)) or lane_id(vid)
+        lateral = V.getLateralLanePosition  # read by the neighbour radar alone (Sensors._entering)
+        monkeypatch.setattr(V, "getLateralLanePosition", lambda vid: reads.append(("lateral", vid)) or lateral(vid))
+        looked = 0  # steps at which the neighbour radar read the car's lane before the log did
         others = [("lead", "lead"), ("car", "traffic")]
         for k in range(30):
             s.api.simulationStep()
@@ -103,13 +106,13 @@ def test_a_step_reads_each_other_vehicles_speed_and_lane_once(tmp_path):
             for vid in ("lead", "car"):
                 assert reads.count(("speed", vid)) == 1, reads
                 assert reads.count(("lane", vid)) <= 1, reads
+            looked += ("lateral", "car") in reads and ("lane", "car") in reads
             again = sensors.snapshot(0.1 * k, v_host, cs.flags, refresh_gps=False, others=others)
             np.testing.assert_array_equal(snap.others.v, v_others[:2])
             for name in ("v", "x", "gap", "v_leader", "lane", "v_limit"):
                 np.testing.assert_array_equal(getattr(snap.others, name), getattr(again.others, name))
             np.testing.assert_array_equal(snap.gap, again.gap)
-        assert sensors.neighbor_radar and sensors._side == [0]  # the car beside was looked at every step
-        assert ("lane", "car") in reads  # (so the lane count above could fail)
+        assert looked >= 10  # (so the lane count above could fail: two readers of that lane at those steps)
 
 
 def test_cut_in_and_cut_out(tmp_path):
