@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import os
 
+import pytest
 from hypothesis import HealthCheck, Phase, settings
 
 settings.register_profile(
@@ -60,9 +61,12 @@ settings.register_profile(
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 
+@pytest.hookimpl(tryfirst=True)  # before any plugin's hook: pytest-xdist reads the groups from the marks
 def pytest_collection_modifyitems(config, items):
-    """Under a derandomised profile, refuse a property test that opts out of it (its own
+    """Keep on one xdist worker the tests of a file that share a module-scoped fixture; then, under a
+    derandomised profile, refuse a property test that opts out of it (its own
     @settings(derandomize=False) or a database that replays old failures)."""
+    _group_module_fixtures(items)
     if not settings.default.derandomize:
         return
     bad = []
@@ -73,6 +77,16 @@ def pytest_collection_modifyitems(config, items):
             if not s.derandomize or s.database is not None:
                 bad.append(item.nodeid)
     if bad:
-        import pytest
-
         raise pytest.UsageError("property tests that are not derandomised under the CI profile: " + ", ".join(bad))
+
+
+def _group_module_fixtures(items) -> None:
+    """pyproject.toml runs the suite with pytest-xdist's ``--dist loadgroup``: single tests go to
+    whichever worker is free, except those marked ``xdist_group(name)``, which one worker runs together.
+    A test that uses a module-scoped fixture (a Fig. 5 run, every bad input through the command) gets
+    its file's group, so that the fixture is computed once and not once per worker."""
+    for item in items:
+        info = getattr(item, "_fixtureinfo", None)
+        defs = getattr(info, "name2fixturedefs", {}) if info is not None else {}
+        if any(str(getattr(d, "scope", "function")) == "module" for ds in defs.values() for d in ds):
+            item.add_marker(pytest.mark.xdist_group(item.module.__name__))
