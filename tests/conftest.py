@@ -86,7 +86,6 @@ def _group_module_fixtures(items) -> None:
     A test that uses a module-scoped fixture (a Fig. 5 run, every bad input through the command) gets
     its file's group, so that the fixture is computed once and not once per worker."""
     for item in items:
-        info = getattr(item, "_fixtureinfo", None)
-        defs = getattr(info, "name2fixturedefs", {}) if info is not None else {}
+        defs = getattr(getattr(item, "_fixtureinfo", None), "name2fixturedefs", {})
         if any(str(getattr(d, "scope", "function")) == "module" for ds in defs.values() for d in ds):
             item.add_marker(pytest.mark.xdist_group(item.module.__name__))

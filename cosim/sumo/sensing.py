@@ -234,15 +234,13 @@ class Sensors:
         """m/s, the hosts' speeds (the one getSpeed of each host this step)."""
         return np.fromiter(map(self.c.speed, self.ids), dtype=float, count=self.n)
 
-    def speeds_of(self, vids, present, read: dict[str, float] | None = None) -> np.ndarray:
-        """m/s, the speeds of other vehicles, NaN for those no longer in the network.  `read`, when
-        given, gets the speeds read ({ID: m/s}, the present vehicles only): the same step's
-        `snapshot(speeds=read)` takes them instead of reading them again."""
+    def speeds_of(self, vids, present, read: dict[str, float]) -> np.ndarray:
+        """m/s, the speeds of other vehicles, NaN for those no longer in the network.  `read` gets the
+        speeds read ({ID: m/s}, the present vehicles only): the same step's `snapshot(speeds=read)`
+        takes them instead of reading them again."""
         get = self.c.speed
         if type(vids) is np.ndarray:  # (a list iterates faster than an object array)
             vids = vids.tolist()
-        if read is None:
-            return np.array([get(v) if v in present else math.nan for v in vids], dtype=float)
         for v in vids:
             if v in present:
                 read[v] = get(v)
